@@ -1,0 +1,317 @@
+# cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
+# cython: initializedcheck=False, nonecheck=False
+"""Compiled closed loop: plant (eq. 1), Lyapunov observer (eqs. 3-4), controller (eq. 5).
+
+The equations, the gain law and the array layout are specified in ``docs/kernel.md``; the
+plain-NumPy twin in ``tests/reference_stepper.py`` is checked against this file.  Nothing
+here allocates or touches Python objects inside the step loop.
+"""
+
+from libc.math cimport fabs, isfinite
+from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
+
+# Indices of the flat parameter vector (must match gyrocli/_layout.py).
+cdef enum:
+    P_W0SQ = 7
+    P_G1X = 8
+    P_MEAS_POS = 12
+    P_S = 13
+    P_MASK = 21
+    P_Q = 29
+    P_WX = 37
+    P_WY = 38
+    P_GAIN_LS = 39
+    P_FILTERED = 40
+    P_DT = 41
+    P_SUB = 42
+    P_RUNAWAY = 43
+    NP = 44
+    NS = 48
+    NT = 20
+
+cdef enum:
+    STATUS_OK = 0
+    STATUS_NONFINITE = 1
+    STATUS_RUNAWAY = 2
+
+
+cdef struct Params:
+    double m, kxx, kyy, kxy, dxx, dyy, dxy
+    double w0sq
+    double g1x, g1y, g2x, g2y
+    int meas_pos
+    double s[8]       # parameter scales
+    double sm[8]      # scale * mask: what multiplies a regressor
+    double q[8]       # process noise of Gamma per second
+    double wx, wy     # least-squares weights
+    int gain_ls, filtered
+    double dt, h
+    int sub
+    double runaway
+
+
+cdef Params fill_params(const double[::1] p):
+    cdef Params P
+    cdef int j
+    P.m = p[0]; P.kxx = p[1]; P.kyy = p[2]; P.kxy = p[3]
+    P.dxx = p[4]; P.dyy = p[5]; P.dxy = p[6]
+    P.w0sq = p[P_W0SQ]
+    P.g1x = p[P_G1X]; P.g1y = p[P_G1X + 1]; P.g2x = p[P_G1X + 2]; P.g2y = p[P_G1X + 3]
+    P.meas_pos = <int>p[P_MEAS_POS]
+    for j in range(8):
+        P.s[j] = p[P_S + j]
+        P.sm[j] = p[P_S + j] * p[P_MASK + j]
+        P.q[j] = p[P_Q + j]
+    P.wx = p[P_WX]; P.wy = p[P_WY]
+    P.gain_ls = <int>p[P_GAIN_LS]
+    P.filtered = <int>p[P_FILTERED]
+    P.dt = p[P_DT]
+    P.sub = <int>p[P_SUB]
+    P.h = P.dt / P.sub
+    P.runaway = p[P_RUNAWAY]
+    return P
+
+
+cdef inline void control(const Params* P, const double* X, double bx, double by,
+                         double* ux, double* uy) noexcept nogil:
+    # eq. 5: cancel the estimated stiffness and damping, impose w0; beta is a force.
+    cdef const double* th = X + 8
+    cdef double mh = 1.0 / th[7]
+    ux[0] = mh * (th[4] * X[6] + th[6] * X[7] + th[1] * X[4] + th[3] * X[5]
+                  - P.w0sq * X[4]) + bx
+    uy[0] = mh * (th[6] * X[6] + th[5] * X[7] + th[3] * X[4] + th[2] * X[5]
+                  - P.w0sq * X[5]) + by
+
+
+cdef inline void rhs(const Params* P, const double* X, double om, double bx, double by,
+                     double nx, double ny, const double* G, double* dX) noexcept nogil:
+    cdef const double* th = X + 8
+    cdef const double* eps
+    cdef double* deps
+    cdef double ux, uy, ex, ey, rx, ry, outx, outy, acc
+    cdef double phix[8]
+    cdef double phiy[8]
+    cdef double r[8]
+    cdef int i, j
+
+    control(P, X, bx, by, &ux, &uy)
+
+    # Plant, rotating frame (eq. 1).
+    dX[0] = X[2]
+    dX[1] = X[3]
+    dX[2] = (ux - P.dxx * X[2] - P.dxy * X[3] - P.kxx * X[0] - P.kxy * X[1]) / P.m \
+        + 2.0 * om * X[3]
+    dX[3] = (uy - P.dxy * X[2] - P.dyy * X[3] - P.kxy * X[0] - P.kyy * X[1]) / P.m \
+        - 2.0 * om * X[2]
+
+    # Innovation: measured minus estimated velocity (or position), noise held per sample.
+    if P.meas_pos:
+        ex = X[0] + nx - X[4]
+        ey = X[1] + ny - X[5]
+    else:
+        ex = X[2] + nx - X[6]
+        ey = X[3] + ny - X[7]
+
+    # Observer (eqs. 3-4).
+    dX[4] = X[6] + P.g1x * ex
+    dX[5] = X[7] + P.g1y * ey
+    dX[6] = (-th[1] * X[4] - th[3] * X[5] - th[4] * X[6] - th[6] * X[7]
+             + 2.0 * th[0] * X[7] + th[7] * ux + P.g2x * ex)
+    dX[7] = (-th[3] * X[4] - th[2] * X[5] - th[6] * X[6] - th[5] * X[7]
+             - 2.0 * th[0] * X[6] + th[7] * uy + P.g2y * ey)
+
+    # Regressors: the rows of Ls2, dots restored, scaled and masked.
+    phix[0] = 2.0 * X[7]; phiy[0] = -2.0 * X[6]
+    phix[1] = -X[4];      phiy[1] = 0.0
+    phix[2] = 0.0;        phiy[2] = -X[5]
+    phix[3] = -X[5];      phiy[3] = -X[4]
+    phix[4] = -X[6];      phiy[4] = 0.0
+    phix[5] = 0.0;        phiy[5] = -X[7]
+    phix[6] = -X[7];      phiy[6] = -X[6]
+    phix[7] = ux;         phiy[7] = uy
+
+    # Regressor filters (copies of the observer's error dynamics) and update direction.
+    for j in range(8):
+        phix[j] *= P.sm[j]
+        phiy[j] *= P.sm[j]
+        eps = X + 16 + 4 * j
+        deps = dX + 16 + 4 * j
+        if P.meas_pos:
+            outx = eps[0]; outy = eps[1]
+        else:
+            outx = eps[2]; outy = eps[3]
+        deps[0] = eps[2] - P.g1x * outx
+        deps[1] = eps[3] - P.g1y * outy
+        deps[2] = (-th[1] * eps[0] - th[3] * eps[1] - th[4] * eps[2] - th[6] * eps[3]
+                   + 2.0 * th[0] * eps[3] - P.g2x * outx + phix[j])
+        deps[3] = (-th[3] * eps[0] - th[2] * eps[1] - th[6] * eps[2] - th[5] * eps[3]
+                   - 2.0 * th[0] * eps[2] - P.g2y * outy + phiy[j])
+        if P.filtered:
+            r[j] = outx * P.wx * ex + outy * P.wy * ey
+        else:
+            r[j] = phix[j] * ex + phiy[j] * ey
+
+    # Parameter update th' = S Gamma r (masked rows stay put).
+    for i in range(8):
+        acc = 0.0
+        for j in range(8):
+            acc = acc + G[8 * i + j] * r[j]
+        dX[8 + i] = P.sm[i] * acc
+
+
+cdef inline void gamma_update(const Params* P, const double* X, double* G) noexcept nogil:
+    # Least-squares (Kalman) form: Gamma - G M^-1 G^T + dt Q, on the upper triangle.
+    cdef double zx[8]
+    cdef double zy[8]
+    cdef double gx[8]
+    cdef double gy[8]
+    cdef double a, b, c, det, ia, ib, ic
+    cdef int i, j
+    cdef const double* eps
+    for j in range(8):
+        eps = X + 16 + 4 * j
+        if P.meas_pos:
+            zx[j] = eps[0]; zy[j] = eps[1]
+        else:
+            zx[j] = eps[2]; zy[j] = eps[3]
+    for i in range(8):
+        a = 0.0
+        b = 0.0
+        for j in range(8):
+            a = a + G[8 * i + j] * zx[j]
+            b = b + G[8 * i + j] * zy[j]
+        gx[i] = a
+        gy[i] = b
+    a = 1.0 / (P.wx * P.dt)
+    c = 1.0 / (P.wy * P.dt)
+    b = 0.0
+    for j in range(8):
+        a = a + zx[j] * gx[j]
+        b = b + zx[j] * gy[j]
+        c = c + zy[j] * gy[j]
+    det = a * c - b * b
+    ia = c / det
+    ib = -b / det
+    ic = a / det
+    for i in range(8):
+        for j in range(i, 8):
+            G[8 * i + j] = G[8 * i + j] - (gx[i] * (ia * gx[j] + ib * gy[j])
+                                           + gy[i] * (ib * gx[j] + ic * gy[j]))
+            if i == j:
+                G[8 * i + j] = G[8 * i + j] + P.dt * P.q[i]
+            else:
+                G[8 * j + i] = G[8 * i + j]
+
+
+cdef inline void rk4(const Params* P, double* X, const double* e0, const double* e1,
+                     const double* e2, double nx, double ny, const double* G,
+                     double* k1, double* k2, double* k3, double* k4,
+                     double* tmp) noexcept nogil:
+    cdef int i
+    cdef double h = P.h
+    rhs(P, X, e0[0], e0[1], e0[2], nx, ny, G, k1)
+    for i in range(NS):
+        tmp[i] = X[i] + 0.5 * h * k1[i]
+    rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k2)
+    for i in range(NS):
+        tmp[i] = X[i] + 0.5 * h * k2[i]
+    rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k3)
+    for i in range(NS):
+        tmp[i] = X[i] + h * k3[i]
+    rhs(P, tmp, e2[0], e2[1], e2[2], nx, ny, G, k4)
+    for i in range(NS):
+        X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+cdef inline int check(const Params* P, const double* X, const double* G) noexcept nogil:
+    cdef int i
+    for i in range(NS):
+        if not isfinite(X[i]):
+            return STATUS_NONFINITE
+    for i in range(8):
+        if not isfinite(G[9 * i]):
+            return STATUS_NONFINITE
+    if (fabs(X[0]) > P.runaway or fabs(X[1]) > P.runaway
+            or fabs(X[4]) > P.runaway or fabs(X[5]) > P.runaway):
+        return STATUS_RUNAWAY
+    return STATUS_OK
+
+
+cdef inline double now() noexcept nogil:
+    cdef timespec ts
+    clock_gettime(CLOCK_MONOTONIC, &ts)
+    return ts.tv_sec + 1e-9 * ts.tv_nsec
+
+
+def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1] noise,
+             double[::1] state, double[::1] gamma, double[:, ::1] trace, int decimate):
+    """Advance the closed loop by ``noise.shape[0]`` samples; see ``docs/kernel.md``.
+
+    ``state`` (48) and ``gamma`` (64) are updated in place, so consecutive calls continue a
+    run.  Returns ``(status, steps_done, kernel_seconds)``.
+    """
+    if p.shape[0] != NP:
+        raise ValueError(f"p must have {NP} entries, got {p.shape[0]}")
+    if state.shape[0] != NS or gamma.shape[0] != 64:
+        raise ValueError("state must have 48 entries and gamma 64")
+    cdef Params P = fill_params(p)
+    cdef Py_ssize_t n = noise.shape[0]
+    if P.sub < 1 or decimate < 1:
+        raise ValueError("sub-steps and decimation must be >= 1")
+    if exo.shape[0] != 2 * n * P.sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 2:
+        raise ValueError(f"exo must be ({2 * n * P.sub + 1}, 3) and noise ({n}, 2)")
+    cdef bint record = trace.shape[0] > 0
+    if record and (trace.shape[0] != (n + decimate - 1) // decimate or trace.shape[1] != NT):
+        raise ValueError(f"trace must be ({(n + decimate - 1) // decimate}, {NT}) or empty")
+
+    cdef double X[NS]
+    cdef double G[64]
+    cdef double k1[NS]
+    cdef double k2[NS]
+    cdef double k3[NS]
+    cdef double k4[NS]
+    cdef double tmp[NS]
+    cdef double ux, uy, nx, ny, t_start, t_end
+    cdef Py_ssize_t k, i, row = 0, steps = 0
+    cdef int status = STATUS_OK, s
+    cdef const double* e
+    for i in range(NS):
+        X[i] = state[i]
+    for i in range(64):
+        G[i] = gamma[i]
+
+    with nogil:
+        t_start = now()
+        for k in range(n):
+            nx = noise[k, 0]
+            ny = noise[k, 1]
+            if record and k % decimate == 0:
+                for i in range(16):
+                    trace[row, i] = X[i]
+                e = &exo[2 * k * P.sub, 0]
+                control(&P, X, e[1], e[2], &ux, &uy)
+                trace[row, 16] = ux
+                trace[row, 17] = uy
+                if P.meas_pos:
+                    trace[row, 18] = X[0] + nx
+                    trace[row, 19] = X[1] + ny
+                else:
+                    trace[row, 18] = X[2] + nx
+                    trace[row, 19] = X[3] + ny
+                row += 1
+            if P.gain_ls:
+                gamma_update(&P, X, G)
+            for s in range(P.sub):
+                e = &exo[2 * (k * P.sub + s), 0]
+                rk4(&P, X, e, e + 3, e + 6, nx, ny, G, k1, k2, k3, k4, tmp)
+            steps = k + 1
+            status = check(&P, X, G)
+            if status != STATUS_OK:
+                break
+        t_end = now()
+
+    for i in range(NS):
+        state[i] = X[i]
+    for i in range(64):
+        gamma[i] = G[i]
+    return status, steps, t_end - t_start

@@ -1,0 +1,41 @@
+"""Index layout of the flat arrays shared by Python and the compiled kernel.
+
+The contract is written out in ``docs/kernel.md``; ``_core.pyx`` reads the same indices.
+"""
+
+# Parameter vector ``p``.
+P_M, P_KXX, P_KYY, P_KXY, P_DXX, P_DYY, P_DXY = range(7)
+P_W0SQ = 7
+P_G1X, P_G1Y, P_G2X, P_G2Y = 8, 9, 10, 11
+P_MEAS_POS = 12
+P_S = 13  # 8 scales
+P_MASK = 21  # 8 adaptation masks
+P_Q = 29  # 8 process-noise entries
+P_WX, P_WY = 37, 38
+P_GAIN_LS = 39
+P_FILTERED = 40
+P_DT, P_SUB = 41, 42
+P_RUNAWAY = 43
+NP = 44
+
+# State vector.
+NS = 48
+S_PLANT = slice(0, 4)
+S_OBS = slice(4, 8)
+S_THETA = slice(8, 16)
+S_EPS = slice(16, 48)
+NG = 64  # Gamma, 8 x 8 row-major
+
+# Estimated parameters, in kernel order.
+THETA_NAMES = ("omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m")
+
+# Trace columns.
+TRACE_COLUMNS = (
+    "x", "y", "vx", "vy", "xh", "yh", "vxh", "vyh",
+    "th_omega", "th_kxx_m", "th_kyy_m", "th_kxy_m", "th_dxx_m", "th_dyy_m", "th_dxy_m", "th_inv_m",
+    "ux", "uy", "zx", "zy",
+)
+NT = len(TRACE_COLUMNS)
+
+# Status codes returned by the kernel.
+STATUS_OK, STATUS_NONFINITE, STATUS_RUNAWAY = 0, 1, 2

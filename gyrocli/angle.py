@@ -1,0 +1,71 @@
+"""The precession angle of the orbit (eq. 11) and its low-pass filter.
+
+All pieces work on chunks with explicit carried state, so a 100 s run is processed with
+bounded memory and gives the same numbers as one pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+
+def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
+    """Inclination of the ellipse through (x, y, vx, vy) at frequency w0, eq. 11 (rad, wrapped)."""
+    w2 = w0 * w0
+    return 0.5 * np.arctan2(2.0 * (w2 * x * y + vx * vy), w2 * (x * x - y * y) + (vx * vx - vy * vy))
+
+
+class Unwrapper:
+    """Unwraps an angle of period pi across chunks."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+
+    def __call__(self, phi: np.ndarray) -> np.ndarray:
+        if phi.size == 0:
+            return phi
+        if self.last is None:
+            out = np.unwrap(phi, period=np.pi)
+        else:
+            out = np.unwrap(np.concatenate([[self.last], phi]), period=np.pi)[1:]
+        self.last = float(out[-1])
+        return out
+
+
+def lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
+    """Digital Butterworth low-pass as second-order sections."""
+    return signal.butter(order, cutoff_hz, fs=fs, output="sos")
+
+
+def dc_group_delay(sos: np.ndarray, fs: float) -> float:
+    """Group delay of the filter at DC (s): the lag the paper shifts the output by.
+
+    Near DC the phase is -2 pi f tau, so tau is read off the phase at a frequency far
+    below the corner (group_delay itself is singular at exactly 0 Hz for these filters).
+    """
+    f = 1e-4 * fs / 2
+    _, h = signal.sosfreqz(sos, worN=[f], fs=fs)
+    return float(-np.angle(h[0]) / (2 * np.pi * f))
+
+
+class CausalFilter:
+    """sosfilt with its state carried across chunks, started at rest on the first sample."""
+
+    def __init__(self, sos: np.ndarray) -> None:
+        self.sos = sos
+        self.zi: np.ndarray | None = None
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        if u.size == 0:
+            return u
+        if self.zi is None:
+            # Start in steady state at the first value, as a sensor switched on would settle.
+            self.zi = signal.sosfilt_zi(self.sos) * u[0]
+        y, self.zi = signal.sosfilt(self.sos, u, zi=self.zi)
+        return y
+
+
+def zero_phase(sos: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Offline, zero-phase version of the same filter (a reference, not a sensor)."""
+    return signal.sosfiltfilt(sos, u)

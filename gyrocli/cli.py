@@ -1,0 +1,155 @@
+"""The ``gyro`` command: thin wrappers that load, call the API, and write or print.
+
+A user's mistake becomes one line on stderr and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from . import __version__
+from .config import ScenarioError, load_scenario, scenario_yaml, split_override
+from .metrics import flatten
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Simulate direct-angle MEMS vibratory gyroscopes (Chi & Chen 2011).")
+err_console = Console(stderr=True)
+EXIT_BAD_INPUT, EXIT_DIVERGED = 2, 3
+
+
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
+    """One line on stderr, then exit."""
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"gyrocli {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                               help="Print the version and exit.")] = False) -> None:
+    """gyrocli: run, sweep, report and compare gyroscope scenarios."""
+
+
+def _load(scenario: Path, overrides: list[str], seed: Optional[int]):
+    pairs = dict(split_override(item) for item in overrides)
+    if seed is not None:
+        pairs["seed"] = seed
+    return load_scenario(scenario, pairs)
+
+
+def _check_writable(out: Path) -> None:
+    folder = out.parent if str(out.parent) else Path(".")
+    if not folder.is_dir():
+        fail(f"{out}: cannot write, folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        fail(f"{out}: cannot write, folder {folder} is not writable")
+    if out.is_dir():
+        fail(f"{out}: is a folder, not a file name")
+
+
+SetOption = Annotated[list[str], typer.Option("--set", "-s", help="Override a key: dotted.key=value (YAML).")]
+
+
+@app.command()
+def validate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
+    overrides: SetOption = [],  # noqa: B006 - typer reads the default, never mutates it
+) -> None:
+    """Validate a scenario and print it resolved (every default filled in)."""
+    try:
+        sc, _ = _load(scenario, overrides, None)
+    except ScenarioError as exc:
+        fail(str(exc))
+    typer.echo(scenario_yaml(sc), nl=False)
+
+
+@app.command()
+def run(
+    scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
+    out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Output HDF5 (default runs/NAME.h5).")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Noise seed (overrides the scenario's).")] = None,
+    overrides: SetOption = [],  # noqa: B006
+    as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as one JSON object.")] = False,
+) -> None:
+    """Run one scenario: HDF5 traces and the paper's metrics."""
+    from .simulate import run as simulate_run
+    from .store import write_run
+
+    try:
+        sc, _ = _load(scenario, overrides, seed)
+    except ScenarioError as exc:
+        fail(str(exc))
+    if out is None:
+        Path("runs").mkdir(exist_ok=True)
+        out = Path("runs") / f"{scenario.stem}.h5"
+    _check_writable(out)
+
+    steps = int(round(sc.simulation.duration * sc.simulation.sample_rate))
+    show = not as_json and steps > 1_000_000 and err_console.is_terminal
+    if show:
+        from rich.progress import BarColumn, Progress, TimeRemainingColumn
+
+        with Progress("[progress.description]{task.description}", BarColumn(),
+                      "[progress.percentage]{task.percentage:>3.0f}%", TimeRemainingColumn(),
+                      console=err_console, transient=True) as bar:
+            task = bar.add_task(f"simulating {steps:,} steps", total=1.0)
+            result = simulate_run(sc, progress=lambda f: bar.update(task, completed=f))
+    else:
+        result = simulate_run(sc)
+    try:
+        write_run(out, result)
+    except OSError as exc:
+        fail(f"{out}: cannot write ({exc})")
+    result.metrics["output"] = str(out)
+    if as_json:
+        sys.stdout.write(json.dumps(result.metrics) + "\n")
+    else:
+        print_metrics(result.metrics, sc.reference.metrics, title=f"{sc.name}: {result.status}")
+        typer.echo(f"wrote {out}")
+    if result.status != "ok":
+        typer.echo(f"error: simulation diverged at t = {result.metrics['diverged_at_s']:.6g} s "
+                   f"(file {out} marked diverged)", err=True)
+        raise typer.Exit(EXIT_DIVERGED)
+
+
+def print_metrics(metrics: dict, reference: dict, title: str = "") -> None:
+    """A rich table of our metrics, with the paper's figure beside each where it has one."""
+    ref = flatten(reference)
+    table = Table(title=title)
+    table.add_column("metric")
+    table.add_column("gyrocli", justify="right")
+    if ref:
+        table.add_column("paper", justify="right")
+    for key, value in flatten(metrics).items():
+        if key in ("output",):
+            continue
+        cells = [key, _fmt(value)]
+        if ref:
+            cells.append(_fmt(ref.get(key)) if key in ref else "")
+        table.add_row(*cells)
+    Console().print(table)
+
+
+def _fmt(value) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def entry() -> None:  # pragma: no cover - console-script shim
+    app()

@@ -1,0 +1,337 @@
+"""Scenario files: pydantic models, one per YAML block, and the loader.
+
+Every model forbids unknown keys, so a typo is an error that names its dotted path. Units
+are in the field descriptions (and in the README's reference, generated from them).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+PARAMETERS = ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy")
+
+
+class ScenarioError(ValueError):
+    """Bad input: the message is one line naming the file or the field."""
+
+
+class _Block(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True)
+
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+
+
+class Orbit(_Block):
+    semi_major: Positive = Field(1.0e-6, description="initial semi-major axis a (m)")
+    semi_minor: float = Field(0.3e-6, description="initial semi-minor axis b (m); sign sets the direction of travel")
+    inclination_deg: float = Field(0.0, description="initial inclination of the major axis (deg)")
+
+
+class Plant(_Block):
+    m: Positive = Field(1.8e-7, description="proof mass (kg)")
+    kxx: Positive = Field(63.96, description="stiffness along x (N/m)")
+    kyy: Positive = Field(95.92, description="stiffness along y (N/m)")
+    kxy: float = Field(12.78, description="cross stiffness (N/m)")
+    dxx: NonNegative = Field(3.6e-6, description="damping along x (N s/m)")
+    dyy: NonNegative = Field(4.5e-6, description="damping along y (N s/m)")
+    dxy: float = Field(3.6e-7, description="cross damping (N s/m)")
+    orbit: Orbit = Field(default_factory=Orbit, description="initial orbit of the proof mass")
+
+    @model_validator(mode="after")
+    def _positive_definite(self) -> "Plant":
+        if self.kxx * self.kyy <= self.kxy**2:
+            raise ValueError("plant.kxy: stiffness matrix not positive definite (kxx*kyy <= kxy^2)")
+        if self.dxx * self.dyy < self.dxy**2:
+            raise ValueError("plant.dxy: damping matrix not positive semi-definite (dxx*dyy < dxy^2)")
+        return self
+
+
+class Noise(_Block):
+    measurement: Literal["velocity", "position"] = Field(
+        "velocity", description="what is measured: velocity (paper) or position")
+    sigma: NonNegative = Field(2.0e-5, description="white measurement noise std per sample (m/s, or m for position)")
+
+
+class _RateBase(_Block):
+    start_s: NonNegative = Field(0.0, description="the rate is zero before this time (s)")
+
+
+class RatePaper(_RateBase):
+    kind: Literal["paper"]
+    start_s: NonNegative = Field(0.5, description="the rate is zero before this time (s)")
+    amplitude_dps: float = Field(200.0, description="amplitude (deg/s)")
+    frequency_hz: NonNegative = Field(10.0, description="frequency (Hz)")
+
+
+class RateConstant(_RateBase):
+    kind: Literal["constant"]
+    value_dps: float = Field(description="rate (deg/s)")
+
+
+class RateStep(_RateBase):
+    kind: Literal["step"]
+    value_dps: float = Field(description="rate after start_s (deg/s)")
+
+
+class RateSine(_RateBase):
+    kind: Literal["sine"]
+    amplitude_dps: float = Field(description="amplitude (deg/s)")
+    frequency_hz: NonNegative = Field(description="frequency (Hz)")
+    offset_dps: float = Field(0.0, description="constant added (deg/s)")
+
+
+class RateChirp(_RateBase):
+    kind: Literal["chirp"]
+    amplitude_dps: float = Field(description="amplitude (deg/s)")
+    f0_hz: NonNegative = Field(description="frequency at start_s (Hz)")
+    f1_hz: NonNegative = Field(description="frequency at the end of the run (Hz)")
+
+
+class RateTable(_RateBase):
+    kind: Literal["table"]
+    file: str = Field(description="CSV file of two columns, time (s) and rate (deg/s); relative to the scenario")
+
+
+Rate = Annotated[
+    Union[RatePaper, RateConstant, RateStep, RateSine, RateChirp, RateTable],
+    Field(discriminator="kind"),
+]
+
+
+class Tone(_Block):
+    amplitude_n: float = Field(7.27e-6, description="amplitude of beta (N)")
+    frequency_hz: NonNegative = Field(500.0, description="frequency of beta (Hz)")
+    phase_deg: float = Field(0.0, description="phase of beta (deg)")
+
+
+class Excitation(_Block):
+    x: Tone = Field(default_factory=Tone, description="beta_x, a force added to u_x")
+    y: Tone = Field(default_factory=Tone, description="beta_y, a force added to u_y")
+
+
+ParamMap = dict[Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"], float]
+THETA_KEYS = Literal["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"]
+
+
+class Observer(_Block):
+    kind: Literal["lyapunov"] = Field("lyapunov", description="observer: lyapunov (the paper's)")
+    initial_error: Union[float, ParamMap] = Field(
+        0.2, description="relative error of the initial parameter estimates: one number or per parameter")
+    initial_omega_dps: float = Field(0.0, description="initial rate estimate (deg/s)")
+    l31: Positive = Field(1.0e4, description="velocity-row observer gain on x (1/s; position mode: 1/s^2)")
+    l42: Positive = Field(1.0e4, description="velocity-row observer gain on y (1/s; position mode: 1/s^2)")
+    position_gain: Positive = Field(2.0e4, description="position-row gain, position measurement only (1/s)")
+    gain_law: Literal["least_squares", "constant"] = Field(
+        "least_squares", description="adaptation gain Gamma: least-squares law (docs/kernel.md) or constant")
+    update: Literal["paper", "filtered"] = Field(
+        "paper", description="update direction: the paper's regressor*innovation, or the filtered regressor")
+    gamma0: Union[Positive, dict[THETA_KEYS, Positive]] = Field(
+        1.0e4, description="initial Gamma diagonal, scaled coordinates (one number or per parameter)")
+    process_noise: dict[THETA_KEYS, NonNegative] = Field(
+        default_factory=lambda: {"omega": 1.0e6},
+        description="diagonal added to Gamma per second (scaled units), keeps it alive for moving parameters")
+    ls_weight: Positive = Field(1.0, description="least-squares weight W as a multiple of diag(l31, l42)")
+    omega_scale: Positive = Field(1000.0, description="scale of the rate in the scaled coordinates (rad/s)")
+    adapt: list[THETA_KEYS] = Field(
+        default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],
+        description="which estimates adapt; the others stay at their initial value")
+    initial_state: Literal["measured", "zero"] = Field(
+        "measured", description="initial state estimate: measured velocity and zero position, or all zero")
+
+
+class Controller(_Block):
+    w0_hz: Positive = Field(3200.0, description="designated resonant frequency w0/(2 pi) (Hz)")
+
+
+class Angle(_Block):
+    order: Annotated[int, Field(ge=1, le=12)] = Field(5, description="Butterworth low-pass order")
+    cutoff_hz: Positive = Field(200.0, description="low-pass corner (Hz)")
+    lag_compensation: bool = Field(True, description="score the angle shifted by the filter's DC group delay")
+
+
+class Simulation(_Block):
+    duration: Positive = Field(1.0, description="simulated time (s)")
+    sample_rate: Positive = Field(200.0e3, description="sample rate of measurement and noise (Hz)")
+    substeps: Annotated[int, Field(ge=1, le=64)] = Field(1, description="RK4 sub-steps per sample")
+    chunk_steps: Annotated[int, Field(ge=1000)] = Field(100_000, description="samples per kernel call (bounds memory)")
+    runaway_m: Positive = Field(1.0e-3, description="a position above this (m) stops the run as diverged")
+
+
+Window = tuple[float, float]
+
+
+class Metrics(_Block):
+    angle_window: Window = Field((0.5, 1.0), description="angle error window (s)")
+    param_window: Window = Field((0.7, 1.0), description="parameter and rate error window (s)")
+    state_window: Window = Field((0.005, 0.01), description="state error window (s)")
+    convergence_tol: Positive = Field(0.01, description="relative error that counts as converged")
+    convergence_params: list[Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"]] = Field(
+        default_factory=lambda: ["m", "kxx", "kyy", "kxy"], description="parameters that must converge")
+
+
+SIGNALS = ("states", "estimates", "parameters", "control", "measurement", "angle")
+
+
+class Output(_Block):
+    signals: list[Literal["states", "estimates", "parameters", "control", "measurement", "angle"]] = Field(
+        default_factory=lambda: list(SIGNALS), description="groups of traces to store")
+    decimate: Annotated[int, Field(ge=1)] = Field(1, description="store every n-th sample")
+    compression: Literal["none", "gzip", "lzf"] = Field("none", description="HDF5 compression")
+    traces: bool = Field(True, description="store traces at all (off: metrics only)")
+
+
+class Reference(_Block):
+    source: str = Field("", description="where the reference figures come from")
+    metrics: dict[str, Any] = Field(default_factory=dict, description="reported figures, keyed as our metrics")
+
+
+class Scenario(_Block):
+    name: str = Field("scenario", description="a short name")
+    description: str = Field("", description="free text")
+    seed: Annotated[int, Field(ge=0)] = Field(0, description="seed of the noise stream")
+    plant: Plant = Field(default_factory=Plant)
+    noise: Noise = Field(default_factory=Noise)
+    rate: Rate = Field(default_factory=lambda: RatePaper(kind="paper"))
+    excitation: Excitation = Field(default_factory=Excitation)
+    observer: Observer = Field(default_factory=Observer)
+    controller: Controller = Field(default_factory=Controller)
+    angle: Angle = Field(default_factory=Angle)
+    simulation: Simulation = Field(default_factory=Simulation)
+    metrics: Metrics = Field(default_factory=Metrics)
+    output: Output = Field(default_factory=Output)
+    reference: Reference = Field(default_factory=Reference)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Scenario":
+        sim, p = self.simulation, self.plant
+        nyquist = sim.sample_rate / 2
+        natural = max(math.sqrt(p.kxx / p.m), math.sqrt(p.kyy / p.m)) / (2 * math.pi)
+        tones = [self.excitation.x.frequency_hz, self.excitation.y.frequency_hz]
+        f_max = max([self.controller.w0_hz, natural, *tones])
+        if f_max >= nyquist:
+            raise ValueError(
+                f"simulation.sample_rate: {sim.sample_rate:g} Hz cannot resolve {f_max:g} Hz "
+                "(w0, natural frequency or beta); it must exceed twice that")
+        if self.angle.cutoff_hz >= nyquist:
+            raise ValueError(f"angle.cutoff_hz: {self.angle.cutoff_hz:g} Hz is at or above Nyquist ({nyquist:g} Hz)")
+        h = 1.0 / (sim.sample_rate * sim.substeps)
+        for key in ("l31", "l42"):
+            gain = getattr(self.observer, key)
+            rate = gain if self.noise.measurement == "velocity" else math.sqrt(gain)
+            if rate * h > 2.5:  # RK4's stability limit on the real axis is 2.78
+                raise ValueError(f"observer.{key}: {gain:g} is too fast for the step; raise simulation.substeps")
+        for key in ("angle_window", "param_window", "state_window"):
+            t0, t1 = getattr(self.metrics, key)
+            if not (0 <= t0 < t1 <= sim.duration + 1e-12):
+                raise ValueError(f"metrics.{key}: [{t0:g}, {t1:g}] s is not inside the run (0 to {sim.duration:g} s)")
+        err = self.observer.initial_error
+        errors = err.values() if isinstance(err, dict) else [err]
+        if any(e <= -1 for e in errors):
+            raise ValueError("observer.initial_error: a relative error <= -1 makes an estimate non-positive")
+        return self
+
+
+def parse_value(text: str) -> Any:
+    """Parse a ``--set`` value as YAML (so ``0.2``, ``[1, 2]`` and ``{m: 0.1}`` all work)."""
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"--set: cannot parse {text!r} as YAML") from exc
+
+
+def apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
+    """Return a copy of ``raw`` with each dotted key set (``plant.m`` -> raw['plant']['m'])."""
+    out = copy.deepcopy(raw)
+    for dotted, value in overrides.items():
+        node = out
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ScenarioError(f"{dotted}: {part} is not a block")
+            node = child
+        node[parts[-1]] = value
+    return out
+
+
+def split_override(item: str) -> tuple[str, Any]:
+    """``"plant.m=1e-7"`` -> ``("plant.m", 1e-7)``."""
+    key, sep, value = item.partition("=")
+    if not sep or not key.strip():
+        raise ScenarioError(f"--set: expected dotted.key=value, got {item!r}")
+    return key.strip(), parse_value(value)
+
+
+def read_yaml(path: Path) -> dict:
+    """Read a YAML mapping with the safe loader; any problem is a one-line ScenarioError."""
+    try:
+        text = Path(path).read_text()
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror or exc})") from exc
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ScenarioError(f"{path}:{where} malformed YAML: {problem}") from exc
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{path}: a scenario must be a YAML mapping")
+    return raw
+
+
+def format_validation_error(exc: ValidationError, source: str) -> str:
+    """One line: the file, the first failing field's dotted path, and why."""
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith(("function-", "tagged-union")))
+    # Discriminated-union branch names ('paper', 'constant', ...) are noise in a path.
+    parts = [p for p in loc.split(".") if p not in {"paper", "constant", "step", "sine", "chirp", "table"}]
+    loc = ".".join(parts)
+    msg = err["msg"].removeprefix("Value error, ")
+    if msg.split(":", 1)[0].count(".") and msg.split(":", 1)[0].replace(".", "").replace("_", "").isalnum():
+        return f"{source}: {msg}"  # a model validator already named its field
+    n = len(exc.errors())
+    more = f" (and {n - 1} more)" if n > 1 else ""
+    return f"{source}: {loc or 'scenario'}: {msg}{more}"
+
+
+def build_scenario(raw: dict, source: str = "scenario") -> Scenario:
+    """Validate a raw mapping; bad input raises ScenarioError with one line."""
+    try:
+        return Scenario.model_validate(raw)
+    except ValidationError as exc:
+        raise ScenarioError(format_validation_error(exc, source)) from None
+
+
+def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> tuple[Scenario, Path]:
+    """Read, override and validate a scenario file.
+
+    Returns the scenario and the folder relative paths inside it resolve against.
+    """
+    path = Path(path)
+    raw = apply_overrides(read_yaml(path), overrides or {})
+    scenario = build_scenario(raw, str(path))
+    base = path.resolve().parent
+    if isinstance(scenario.rate, RateTable):
+        table = Path(scenario.rate.file)
+        table = table if table.is_absolute() else base / table
+        if not table.is_file():
+            raise ScenarioError(f"rate.file: {table}: no such file")
+        # The stored scenario must stand alone, so the table path is made absolute.
+        scenario.rate.file = str(table)
+    return scenario, base
+
+
+def scenario_yaml(scenario: Scenario) -> str:
+    """The resolved scenario as YAML text (what is stored in every output file)."""
+    return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)

@@ -1,0 +1,84 @@
+"""Exogenous signals, sampled ahead of the kernel: rate profile, excitation, noise.
+
+The kernel sees only arrays, so every profile shape (a table from a file included) costs it
+nothing. Times are built from integer indices so that a run done in chunks evaluates the
+signals at bit-identical instants.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import (RateChirp, RateConstant, RatePaper, RateSine, RateStep, RateTable, Scenario,
+                     ScenarioError)
+
+
+def half_step_times(scenario: Scenario, k0: int, n: int) -> np.ndarray:
+    """Instants t0 + j h/2, j = 0 .. 2 n sub, of samples k0 .. k0+n (s)."""
+    sub = scenario.simulation.substeps
+    half = 0.5 / (scenario.simulation.sample_rate * sub)
+    j = np.arange(2 * k0 * sub, 2 * (k0 + n) * sub + 1, dtype=np.float64)
+    return j * half
+
+
+def rate(scenario: Scenario, t: np.ndarray) -> np.ndarray:
+    """True angular rate Omega(t) (rad/s)."""
+    r = scenario.rate
+    on = t >= r.start_s if r.start_s > 0 else np.ones_like(t, dtype=bool)
+    ts = t - r.start_s
+    if isinstance(r, (RatePaper, RateSine)):
+        offset = getattr(r, "offset_dps", 0.0)
+        dps = offset + r.amplitude_dps * np.sin(2 * np.pi * r.frequency_hz * t)
+    elif isinstance(r, (RateConstant, RateStep)):
+        dps = np.full_like(t, r.value_dps)
+    elif isinstance(r, RateChirp):
+        span = max(scenario.simulation.duration - r.start_s, 1e-12)
+        # Linear chirp: phase is the integral of the instantaneous frequency.
+        phase = 2 * np.pi * (r.f0_hz * ts + 0.5 * (r.f1_hz - r.f0_hz) / span * ts**2)
+        dps = r.amplitude_dps * np.sin(phase)
+    elif isinstance(r, RateTable):
+        tt, vv = load_rate_table(r.file)
+        dps = np.interp(t, tt, vv)
+    else:  # pragma: no cover - the discriminated union admits nothing else
+        raise ScenarioError(f"rate.kind: unknown {r.kind!r}")
+    return np.where(on, np.deg2rad(dps), 0.0)
+
+
+def load_rate_table(path: str) -> tuple[np.ndarray, np.ndarray]:
+    """Read a two-column CSV (time s, rate deg/s); '#' comments and one header line allowed."""
+    try:
+        with open(path) as fh:
+            lines = [ln for ln in fh if ln.strip() and not ln.lstrip().startswith("#")]
+        if lines and not lines[0].lstrip()[0].isdigit() and lines[0].lstrip()[0] not in "+-.":
+            lines = lines[1:]
+        data = np.loadtxt(lines, delimiter=",", ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ScenarioError(f"rate.file: {path}: not a two-column CSV of numbers ({exc})") from None
+    if data.shape[1] != 2 or data.shape[0] < 2 or np.any(np.diff(data[:, 0]) <= 0):
+        raise ScenarioError(f"rate.file: {path}: needs >= 2 rows of (time, rate) with increasing time")
+    return data[:, 0], data[:, 1]
+
+
+def excitation(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """beta_x(t), beta_y(t) (N)."""
+    out = []
+    for tone in (scenario.excitation.x, scenario.excitation.y):
+        out.append(tone.amplitude_n * np.sin(2 * np.pi * tone.frequency_hz * t + np.deg2rad(tone.phase_deg)))
+    return out[0], out[1]
+
+
+def exogenous(scenario: Scenario, k0: int, n: int) -> np.ndarray:
+    """The kernel's ``exo`` array for samples k0 .. k0+n: columns Omega, beta_x, beta_y."""
+    t = half_step_times(scenario, k0, n)
+    bx, by = excitation(scenario, t)
+    return np.ascontiguousarray(np.stack([rate(scenario, t), bx, by], axis=1))
+
+
+def noise_stream(seed: int | np.random.SeedSequence) -> np.random.Generator:
+    """The run's own noise generator; a SeedSequence keeps sweep runs independent."""
+    return np.random.default_rng(seed)
+
+
+def draw_noise(rng: np.random.Generator, sigma: float, n: int) -> np.ndarray:
+    """Measurement noise of n samples, two axes, held per sample by the kernel."""
+    return np.ascontiguousarray(rng.standard_normal((n, 2)) * sigma)

@@ -1,0 +1,308 @@
+"""Run a scenario: set up the kernel, call it chunk by chunk, derive the angle and metrics.
+
+Everything the kernel does not have to do at every step lives here, on numpy/scipy.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import _core
+from . import _layout as L
+from .angle import CausalFilter, Unwrapper, dc_group_delay, lowpass, orbit_angle, zero_phase
+from .config import PARAMETERS, Scenario
+from .metrics import PARAM_NAMES, WindowStats, finite_or_none
+from .signals import draw_noise, exogenous, noise_stream
+
+STATUS_TEXT = {L.STATUS_OK: "ok", L.STATUS_NONFINITE: "diverged", L.STATUS_RUNAWAY: "diverged"}
+ZERO_PHASE_MAX_SAMPLES = 10_000_000  # keep the offline reference within ~80 MB
+
+
+class SimulationDiverged(RuntimeError):
+    """The closed loop blew up; the result is still returned, marked diverged."""
+
+
+def true_theta(scenario: Scenario) -> np.ndarray:
+    """True values of the estimated vector [Omega, k/m ..., 1/m] (Omega left at 0)."""
+    p = scenario.plant
+    return np.array([0.0, p.kxx / p.m, p.kyy / p.m, p.kxy / p.m, p.dxx / p.m, p.dyy / p.m,
+                     p.dxy / p.m, 1.0 / p.m])
+
+
+def initial_theta(scenario: Scenario) -> np.ndarray:
+    """Initial estimates: each physical parameter off by its relative error, then as theta."""
+    err = scenario.observer.initial_error
+    rel = {k: (err.get(k, 0.0) if isinstance(err, dict) else err) for k in PARAMETERS}
+    est = {k: getattr(scenario.plant, k) * (1.0 + rel[k]) for k in PARAMETERS}
+    m = est["m"]
+    return np.array([math.radians(scenario.observer.initial_omega_dps), est["kxx"] / m,
+                     est["kyy"] / m, est["kxy"] / m, est["dxx"] / m, est["dyy"] / m, est["dxy"] / m,
+                     1.0 / m])
+
+
+def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel's parameter vector p, initial state and initial Gamma."""
+    pl, ob, sim = scenario.plant, scenario.observer, scenario.simulation
+    w0 = 2 * math.pi * scenario.controller.w0_hz
+    position = scenario.noise.measurement == "position"
+    p = np.zeros(L.NP)
+    p[[L.P_M, L.P_KXX, L.P_KYY, L.P_KXY, L.P_DXX, L.P_DYY, L.P_DXY]] = [getattr(pl, k) for k in PARAMETERS]
+    p[L.P_W0SQ] = w0 * w0
+    p[L.P_G1X] = p[L.P_G1Y] = ob.position_gain if position else 0.0
+    p[L.P_G2X], p[L.P_G2Y] = ob.l31, ob.l42
+    p[L.P_MEAS_POS] = float(position)
+    th0 = initial_theta(scenario)
+    scale = np.abs(th0)
+    scale[0] = ob.omega_scale
+    scale[scale == 0] = 1.0  # a parameter estimated as exactly 0 (kxy = 0) still needs a scale
+    p[L.P_S:L.P_S + 8] = scale
+    p[L.P_MASK:L.P_MASK + 8] = [1.0 if name in ob.adapt else 0.0 for name in L.THETA_NAMES]
+    p[L.P_Q:L.P_Q + 8] = [ob.process_noise.get(name, 0.0) for name in L.THETA_NAMES]
+    p[L.P_WX], p[L.P_WY] = ob.ls_weight * ob.l31, ob.ls_weight * ob.l42
+    p[L.P_GAIN_LS] = float(ob.gain_law == "least_squares")
+    p[L.P_FILTERED] = float(ob.update == "filtered" or position)
+    p[L.P_DT] = 1.0 / sim.sample_rate
+    p[L.P_SUB] = float(sim.substeps)
+    p[L.P_RUNAWAY] = sim.runaway_m
+
+    o = pl.orbit
+    c, s = math.cos(math.radians(o.inclination_deg)), math.sin(math.radians(o.inclination_deg))
+    # Ellipse at w0 with axes a (along the inclination) and b, at its semi-major vertex.
+    x0 = np.array([o.semi_major * c, o.semi_major * s, -o.semi_minor * w0 * s, o.semi_minor * w0 * c])
+    state = np.zeros(L.NS)
+    state[0:4] = x0
+    if ob.initial_state == "measured" and not position:
+        state[6:8] = x0[2:4]  # velocity is what is measured; position is unknown
+    state[8:16] = th0
+    g0 = ob.gamma0
+    diag = [g0.get(name, 1.0e4) if isinstance(g0, dict) else g0 for name in L.THETA_NAMES]
+    gamma = np.diag(np.asarray(diag, dtype=float)).ravel().copy()
+    return p, state, gamma
+
+
+def physical_estimates(theta: np.ndarray) -> dict[str, np.ndarray]:
+    """theta rows [Omega, k/m ..., 1/m] -> physical m, k, d estimates."""
+    m = 1.0 / theta[:, 7]
+    out = {"m": m}
+    for j, name in enumerate(("kxx", "kyy", "kxy", "dxx", "dyy", "dxy"), start=1):
+        out[name] = theta[:, j] * m
+    return out
+
+
+@dataclass
+class RunResult:
+    """What a run produced: status, decimated traces, metrics and the scenario itself."""
+
+    scenario: Scenario
+    status: str
+    steps: int
+    metrics: dict
+    time: np.ndarray
+    traces: dict[str, np.ndarray] = field(default_factory=dict)
+    final_state: np.ndarray | None = None
+    final_gamma: np.ndarray | None = None
+
+
+class _Accumulators:
+    """Every windowed statistic of a run, fed chunk by chunk."""
+
+    def __init__(self, sc: Scenario) -> None:
+        m = sc.metrics
+        self.angle = WindowStats(*m.angle_window)
+        self.angle_unc = WindowStats(*m.angle_window)
+        self.rate_int = WindowStats(*m.angle_window)
+        self.omega = WindowStats(*m.param_window)
+        self.params = {k: WindowStats(*m.param_window) for k in PARAM_NAMES}
+        self.states = [WindowStats(*m.state_window) for _ in range(4)]
+        self.last_unconverged = -1.0
+
+
+def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
+        seed: int | np.random.SeedSequence | None = None) -> RunResult:
+    """Simulate a scenario end to end and compute its metrics.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The validated scenario.
+    progress : callable, optional
+        Called with the fraction done after each chunk.
+    seed : int or SeedSequence, optional
+        Noise seed; defaults to ``scenario.seed``.
+
+    Returns
+    -------
+    RunResult
+        Status is ``"ok"`` or ``"diverged"``; a diverged run keeps its traces up to the step.
+    """
+    wall0 = time.perf_counter()
+    sc = scenario
+    sim = sc.simulation
+    fs = sim.sample_rate
+    dt = 1.0 / fs
+    n_total = int(round(sim.duration * fs))
+    w0 = 2 * math.pi * sc.controller.w0_hz
+    p, state, gamma = kernel_inputs(sc)
+    rng = noise_stream(sc.seed if seed is None else seed)
+    truth_theta = true_theta(sc)
+    true_phys = {k: getattr(sc.plant, k) for k in PARAM_NAMES}
+
+    sos = lowpass(sc.angle.order, sc.angle.cutoff_hz, fs)
+    lag = dc_group_delay(sos, fs)
+    delay = int(round(lag * fs)) if sc.angle.lag_compensation else 0
+    unwrap, lpf = Unwrapper(), CausalFilter(sos)
+    acc = _Accumulators(sc)
+    conv_idx = [PARAM_NAMES.index(k) for k in sc.metrics.convergence_params]
+    tol = sc.metrics.convergence_tol
+    keep_phi = n_total <= ZERO_PHASE_MAX_SAMPLES
+    phi_all: list[np.ndarray] = []
+
+    dec = sc.output.decimate if sc.output.traces else 0
+    kept: dict[str, list[np.ndarray]] = {}
+    truth_angle = 0.0  # integral of the true rate (rad)
+    rate_angle = 0.0  # integral of the estimated rate (rad)
+    truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
+    kernel_seconds = 0.0
+    status_code, steps = L.STATUS_OK, 0
+    sub = sim.substeps
+
+    k0 = 0
+    while k0 < n_total:
+        n = min(sim.chunk_steps, n_total - k0)
+        exo = exogenous(sc, k0, n)
+        noise = draw_noise(rng, sc.noise.sigma, n)
+        trace = np.empty((n, L.NT))
+        status_code, done, secs = _core.simulate(p, exo, noise, state, gamma, trace, 1)
+        kernel_seconds += secs
+        trace = trace[:done]
+        t = (k0 + np.arange(done)) * dt
+
+        # Angles: eq. 11 on the estimates, unwrapped, low-passed; the rotation is -LPF(phi).
+        phi = unwrap(orbit_angle(trace[:, 4], trace[:, 5], trace[:, 6], trace[:, 7], w0))
+        if keep_phi:
+            phi_all.append(phi)
+        measured = -lpf(phi)
+        # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
+        om = exo[:, 0]
+        inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) / 6.0 * (dt / sub)
+        per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1)
+        truth = truth_angle + np.concatenate([[0.0], np.cumsum(per_sample[:-1])])
+        truth_angle = truth[-1] + per_sample[-1] if done else truth_angle
+        omega_hat = trace[:, 8]
+        rate_int = rate_angle + np.concatenate([[0.0], np.cumsum(omega_hat[:-1]) * dt])
+        rate_angle = rate_int[-1] + omega_hat[-1] * dt if done else rate_angle
+
+        # Lag compensation: the measured angle at t is scored against the truth at t - lag.
+        shifted = np.concatenate([truth_tail, truth])
+        if delay:
+            ok = np.arange(done) + truth_tail.size - delay >= 0
+            idx = np.arange(done)[ok]
+            truth_lagged = shifted[idx + truth_tail.size - delay]
+            acc.angle.add(t[ok] - delay * dt, np.degrees(measured[ok] - truth_lagged))
+            truth_tail = shifted[-delay:]
+        else:
+            acc.angle.add(t, np.degrees(measured - truth))
+        acc.angle_unc.add(t, np.degrees(measured - truth))
+        acc.rate_int.add(t, np.degrees(rate_int - truth))
+        acc.omega.add(t, np.degrees(omega_hat - om[: 2 * done * sub : 2 * sub]))
+
+        est = physical_estimates(trace[:, 8:16])
+        rel = np.stack([est[k] / true_phys[k] - 1.0 if true_phys[k] != 0 else est[k] for k in PARAM_NAMES])
+        for j, k in enumerate(PARAM_NAMES):
+            acc.params[k].add(t, rel[j])
+        bad = np.nonzero(np.any(~(np.abs(rel[conv_idx]) <= tol), axis=0))[0]
+        if bad.size:
+            acc.last_unconverged = t[bad[-1]]
+        for j in range(4):
+            acc.states[j].add(t, (trace[:, 4 + j] - trace[:, j]) * 1e6)
+
+        if dec:
+            rows = slice(0, done, dec)
+            _keep(kept, "time", t[rows])
+            _keep(kept, "trace", trace[rows])
+            _keep(kept, "omega", om[: 2 * done * sub : 2 * sub][rows])
+            _keep(kept, "phi", np.degrees(phi[rows]))
+            _keep(kept, "measured", np.degrees(measured[rows]))
+            _keep(kept, "truth", np.degrees(truth[rows]))
+            _keep(kept, "rate_int", np.degrees(rate_int[rows]))
+
+        steps = k0 + done
+        if progress is not None:
+            progress(steps / n_total)
+        if status_code != L.STATUS_OK:
+            break
+        k0 += n
+
+    status = STATUS_TEXT[status_code]
+    zero_phase_std = math.nan
+    if keep_phi and phi_all and status == "ok":
+        full = np.concatenate(phi_all)
+        tt = np.arange(full.size) * dt
+        ref = WindowStats(*sc.metrics.angle_window)
+        truth_full = np.degrees(_true_angle_full(sc, full.size))
+        ref.add(tt, np.degrees(-zero_phase(sos, full)) - truth_full)
+        zero_phase_std = ref.std
+
+    conv_time = acc.last_unconverged + dt if acc.last_unconverged >= 0 else 0.0
+    converged = status == "ok" and acc.last_unconverged < steps * dt - dt * 1.5
+    metrics = {
+        "status": status,
+        "angle_error_std_deg": finite_or_none(acc.angle.std),
+        "angle_error_std_uncompensated_deg": finite_or_none(acc.angle_unc.std),
+        "angle_error_std_zero_phase_deg": finite_or_none(zero_phase_std),
+        "angle_error_max_deg": finite_or_none(acc.angle.max_abs_about_mean),
+        "angle_error_mean_deg": finite_or_none(acc.angle.mean if acc.angle.n else math.nan),
+        "rate_integration_error_max_deg": finite_or_none(acc.rate_int.max_abs_about_first),
+        "omega_error_std_dps": finite_or_none(acc.omega.std),
+        "param_rel_error": {k: finite_or_none(acc.params[k].rms) for k in PARAM_NAMES},
+        "state_error_std": {name: finite_or_none(s.std)
+                            for name, s in zip(("x_um", "y_um", "vx_um_s", "vy_um_s"), acc.states)},
+        "converged": bool(converged),
+        "convergence_time_s": finite_or_none(conv_time) if converged else None,
+        "lag_s": lag,
+        "steps": int(steps),
+        "diverged_at_s": finite_or_none(steps * dt) if status != "ok" else None,
+        "kernel_seconds": kernel_seconds,
+        "wall_seconds": 0.0,
+    }
+    # The angle offset (the initial inclination) is arbitrary: the stored measured angle is
+    # shifted so that its mean error over the window is zero, as the metrics assume.
+    traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0, truth_theta) if dec else {}
+    result = RunResult(sc, status, int(steps), metrics,
+                       traces.pop("time", np.zeros(0)), traces, state.copy(), gamma.copy())
+    result.metrics["wall_seconds"] = time.perf_counter() - wall0
+    return result
+
+
+def _true_angle_full(sc: Scenario, n: int) -> np.ndarray:
+    """True angle at every sample (rad), for the offline zero-phase reference."""
+    exo = exogenous(sc, 0, n)
+    sub, dt = sc.simulation.substeps, 1.0 / sc.simulation.sample_rate
+    om = exo[:, 0]
+    inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) / 6.0 * (dt / sub)
+    per_sample = inc.reshape(n, sub).sum(axis=1)
+    return np.concatenate([[0.0], np.cumsum(per_sample[:-1])])
+
+
+def _keep(store: dict[str, list[np.ndarray]], name: str, value: np.ndarray) -> None:
+    store.setdefault(name, []).append(np.array(value, copy=True))
+
+
+def _assemble(kept: dict[str, list[np.ndarray]], angle_offset_deg: float,
+              truth_theta: np.ndarray) -> dict[str, np.ndarray]:
+    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in kept.items()}
+    tr = cat.pop("trace", np.zeros((0, L.NT)))
+    out = {"time": cat["time"]}
+    for j, name in enumerate(L.TRACE_COLUMNS):
+        out[name] = tr[:, j]
+    out["omega"] = cat["omega"]
+    out["phi"] = cat["phi"]
+    out["angle_measured"] = cat["measured"] - angle_offset_deg
+    out["angle_true"] = cat["truth"]
+    out["angle_rate_integrated"] = cat["rate_int"]
+    return out

@@ -1,0 +1,289 @@
+"""The compiled kernel against the plain-NumPy reference stepper, to round-off.
+
+Both implement ``docs/kernel.md`` independently. The inputs are the paper's case (Chi & Chen
+2011): a 3 kHz-ish proof mass driven to ``w0 = 2 pi 3200`` with all eight estimates started
+20 % off (Omega at 0), a 10 Hz rate and a 500 Hz disturbance force. Over the ~2500 samples
+compared here that closed loop is well conditioned: perturbing the initial state by 1e-15
+moves the traces by ~1e-14 of their scale (1e-12 for the tiny Omega estimate of the position
+case), so ``RTOL = 1e-9`` leaves a wide margin for differences in rounding while still
+catching any real difference in the equations.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+
+core = pytest.importorskip("gyrocli._core")
+
+from gyrocli import _layout as lay
+
+try:  # ``python -m pytest`` from the repo root, or tests/ made a package
+    from tests.reference_stepper import reference_simulate
+except ImportError:  # pytest's default import mode puts tests/ itself on sys.path
+    from reference_stepper import reference_simulate
+
+RTOL = 1e-9
+N_STEPS = 2500
+SEED = 2011
+
+# The paper's plant (SI).
+M = 1.8e-7
+KXX, KYY, KXY = 63.96, 95.92, 12.78
+DXX, DYY, DXY = 3.6e-6, 4.5e-6, 3.6e-7
+W0 = 2.0 * math.pi * 3200.0
+DT = 1.0 / 200e3
+OMEGA_AMP, OMEGA_HZ = math.radians(200.0), 10.0
+BETA_AMP, BETA_HZ = 7.27e-6, 500.0
+TRUE_THETA = np.array([0.0, KXX / M, KYY / M, KXY / M, DXX / M, DYY / M, DXY / M, 1.0 / M])
+
+# name -> (gain_ls, filtered, meas_pos)
+CASES = {
+    "ls-paper-direction": (1, 0, 0),
+    "ls-filtered": (1, 1, 0),
+    "paper": (0, 0, 0),
+    "position-ls-filtered": (1, 1, 1),
+}
+
+
+def make_case(
+    n: int, sub: int, gain_ls: int, filtered: int, meas_pos: int, seed: int = SEED
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Build the paper's inputs for ``n`` samples.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    sub : int
+        RK4 sub-steps per sample.
+    gain_ls, filtered, meas_pos : int
+        The switches ``P_GAIN_LS``, ``P_FILTERED`` and ``P_MEAS_POS``.
+    seed : int, optional
+        Seed of the measurement noise.
+
+    Returns
+    -------
+    p, exo, noise, state, gamma : numpy.ndarray
+        Fresh arrays in the kernel's layout.
+    """
+    p = np.zeros(lay.NP)
+    p[[lay.P_M, lay.P_KXX, lay.P_KYY, lay.P_KXY, lay.P_DXX, lay.P_DYY, lay.P_DXY]] = (
+        M, KXX, KYY, KXY, DXX, DYY, DXY)
+    p[lay.P_W0SQ] = W0**2
+    if meas_pos:
+        p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = (2e4, 2e4, 1e8, 1e8)
+        noise_sd = 1e-9  # m
+    else:
+        p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = (0.0, 0.0, 1e4, 1e4)
+        noise_sd = 20e-6  # m/s
+    p[lay.P_MEAS_POS] = meas_pos
+    p[lay.P_S:lay.P_S + 8] = np.r_[1000.0, TRUE_THETA[1:]]
+    p[lay.P_MASK:lay.P_MASK + 8] = 1.0
+    p[lay.P_Q:lay.P_Q + 8] = np.r_[1e-2, np.zeros(7)]
+    p[lay.P_WX] = p[lay.P_WY] = 1e4
+    p[lay.P_GAIN_LS] = gain_ls
+    p[lay.P_FILTERED] = filtered
+    p[lay.P_DT] = DT
+    p[lay.P_SUB] = sub
+    p[lay.P_RUNAWAY] = 1e-3
+
+    t = np.arange(2 * n * sub + 1) * (DT / sub / 2.0)
+    exo = np.empty((t.size, 3))
+    exo[:, 0] = OMEGA_AMP * np.sin(2.0 * math.pi * OMEGA_HZ * t)
+    exo[:, 1] = exo[:, 2] = BETA_AMP * np.sin(2.0 * math.pi * BETA_HZ * t)
+
+    noise = noise_sd * np.random.default_rng(seed).standard_normal((n, 2))
+
+    state = np.zeros(lay.NS)
+    state[0:4] = (1e-6, 0.0, 0.0, 0.3e-6 * W0)
+    state[4:8] = (0.0, 0.0, state[2], state[3])
+    state[lay.S_THETA] = 1.2 * TRUE_THETA  # Omega's estimate stays 0
+    gamma = (1e-3 * np.eye(8)).ravel()
+    return p, exo, noise, state, gamma
+
+
+def run_kernel(p, exo, noise, state, gamma, decimate=1, record=True):
+    """Call the kernel on copies; return (status, steps_done, trace, state, gamma)."""
+    state, gamma = state.copy(), gamma.copy()
+    rows = math.ceil(noise.shape[0] / decimate) if record else 0
+    trace = np.full((rows, lay.NT), np.nan)
+    status, steps_done, seconds = core.simulate(p, exo, noise, state, gamma, trace, decimate)
+    assert isinstance(seconds, float) and seconds >= 0.0
+    return status, steps_done, trace, state, gamma
+
+
+def run_reference(p, exo, noise, state, gamma, decimate=1):
+    """Call the reference on copies; return (status, steps_done, trace, state, gamma)."""
+    state, gamma = state.copy(), gamma.copy()
+    status, steps_done, trace = reference_simulate(p, exo, noise, state, gamma, decimate)
+    return status, steps_done, trace, state, gamma
+
+
+@functools.cache
+def reference_run(name: str, sub: int, n: int = N_STEPS):
+    """Reference result of a named case, cached: the reference takes ~0.2 ms a step."""
+    return run_reference(*make_case(n, sub, *CASES[name]))
+
+
+# --- comparison helpers ----------------------------------------------------------------------
+
+
+def _assert_close(actual, desired, scale, what):
+    """|actual - desired| <= RTOL * scale elementwise, non-finite entries in the same places."""
+    actual, desired = np.asarray(actual), np.asarray(desired)
+    assert actual.shape == desired.shape, what
+    finite = np.isfinite(desired)
+    np.testing.assert_array_equal(np.isfinite(actual), finite, err_msg=f"{what}: non-finite")
+    scale = np.broadcast_to(scale, desired.shape)
+    err = np.where(finite, np.abs(actual - desired), 0.0)
+    bad = err > RTOL * scale
+    if bad.any():
+        idx = np.argwhere(bad)[0]
+        ratio = np.max(np.where(finite & (scale > 0), err / np.where(scale > 0, scale, 1), 0))
+        pytest.fail(f"{what}: {bad.sum()} entries off, first at {tuple(idx)}: "
+                    f"{actual[tuple(idx)]!r} vs {desired[tuple(idx)]!r}; max err/scale {ratio:.3g}")
+
+
+def assert_trace_close(actual, desired, what="trace"):
+    """Compare traces column by column, each relative to its largest finite value."""
+    scale = np.nanmax(np.abs(np.where(np.isfinite(desired), desired, np.nan)), axis=0,
+                      initial=0.0)
+    _assert_close(actual, desired, scale, what)
+
+
+def _pair_scale(v):
+    """Scale shared by each (x, y) pair of entries: the larger of the two magnitudes."""
+    a = np.abs(np.where(np.isfinite(v), v, 0.0)).reshape(-1, 2)
+    return np.repeat(a.max(axis=1), 2)
+
+
+def assert_state_close(actual, desired, initial):
+    """Compare final states: x/y pairs share a scale, each estimate its own."""
+    scale = np.empty(lay.NS)
+    scale[0:8] = _pair_scale(desired[0:8])
+    th_init = initial[lay.S_THETA]
+    scale[lay.S_THETA] = np.maximum(np.abs(np.nan_to_num(desired[lay.S_THETA])), np.abs(th_init))
+    # eps block j holds (epx, epy, evx, evy): pair the x/y entries of each filter.
+    scale[lay.S_EPS] = _pair_scale(desired[lay.S_EPS])
+    _assert_close(actual, desired, scale, "final state")
+
+
+def assert_gamma_close(actual, desired):
+    """Compare Gamma entrywise against sqrt(G_ii G_jj), the bound on |G_ij| of an SPD matrix."""
+    d = np.sqrt(np.abs(np.diag(desired.reshape(8, 8))))
+    _assert_close(actual.reshape(8, 8), desired.reshape(8, 8), np.outer(d, d), "final gamma")
+
+
+# --- tests -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sub", [1, 2])
+@pytest.mark.parametrize("name", list(CASES))
+def test_kernel_matches_reference(name, sub):
+    inputs = make_case(N_STEPS, sub, *CASES[name])
+    r_status, r_done, r_trace, r_state, r_gamma = reference_run(name, sub)
+    assert (r_status, r_done) == (lay.STATUS_OK, N_STEPS), "the case itself should not diverge"
+
+    k_status, k_done, k_trace, k_state, k_gamma = run_kernel(*inputs)
+
+    assert (k_status, k_done) == (r_status, r_done)
+    assert_trace_close(k_trace, r_trace)
+    assert_state_close(k_state, r_state, inputs[3])
+    assert_gamma_close(k_gamma, r_gamma)
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_gamma_stays_symmetric_positive_definite(name):
+    _, _, _, _, gamma = run_kernel(*make_case(N_STEPS, 1, *CASES[name]), record=False)
+    g = gamma.reshape(8, 8)
+    np.testing.assert_array_equal(g, g.T)  # mirrored, so exactly
+    assert np.linalg.eigvalsh(g).min() > 0.0
+
+
+@pytest.mark.parametrize("sub", [1, 2])
+def test_decimated_trace_is_every_nth_row(sub):
+    inputs = make_case(N_STEPS, sub, *CASES["ls-filtered"])
+    _, _, full, state1, gamma1 = run_kernel(*inputs, decimate=1)
+    status, done, every7, state7, gamma7 = run_kernel(*inputs, decimate=7)
+    assert (status, done) == (lay.STATUS_OK, N_STEPS)
+    assert every7.shape == (math.ceil(N_STEPS / 7), lay.NT)
+    np.testing.assert_array_equal(every7, full[::7])
+    np.testing.assert_array_equal(state7, state1)
+    np.testing.assert_array_equal(gamma7, gamma1)
+
+
+def test_no_trace_gives_same_final_state():
+    inputs = make_case(N_STEPS, 1, *CASES["ls-filtered"])
+    _, _, _, state1, gamma1 = run_kernel(*inputs)
+    status, done, trace, state0, gamma0 = run_kernel(*inputs, record=False)
+    assert (status, done) == (lay.STATUS_OK, N_STEPS)
+    assert trace.shape == (0, lay.NT)
+    np.testing.assert_array_equal(state0, state1)
+    np.testing.assert_array_equal(gamma0, gamma1)
+
+
+def test_state_continuation_across_calls():
+    # Two calls on consecutive slices must carry state and Gamma on exactly like one call.
+    p, exo, noise, state, gamma = make_case(N_STEPS, 2, *CASES["ls-filtered"])
+    sub, n1 = 2, 1234
+    _, _, whole, state1, gamma1 = run_kernel(p, exo, noise, state, gamma)
+
+    state2, gamma2 = state.copy(), gamma.copy()
+    first = np.full((n1, lay.NT), np.nan)
+    second = np.full((N_STEPS - n1, lay.NT), np.nan)
+    core.simulate(p, exo[:2 * n1 * sub + 1], noise[:n1], state2, gamma2, first, 1)
+    core.simulate(p, np.ascontiguousarray(exo[2 * n1 * sub:]), np.ascontiguousarray(noise[n1:]),
+                  state2, gamma2, second, 1)
+
+    np.testing.assert_array_equal(np.vstack([first, second]), whole)
+    np.testing.assert_array_equal(state2, state1)
+    np.testing.assert_array_equal(gamma2, gamma1)
+
+
+def _compare_diverged_run(p, exo, noise, state, gamma, status, steps_done, decimate=1):
+    """Check kernel and reference both stop with ``status`` after ``steps_done`` samples."""
+    ref = run_reference(p, exo, noise, state, gamma, decimate)
+    assert ref[:2] == (status, steps_done), "reference precondition"
+    ker = run_kernel(p, exo, noise, state, gamma, decimate)
+    assert ker[:2] == (status, steps_done)
+    # Only the rows recorded before the stop are defined.
+    rows = math.ceil(steps_done / decimate)
+    assert_trace_close(ker[2][:rows], ref[2][:rows])
+    assert_state_close(ker[3], ref[3], state)
+    assert_gamma_close(ker[4], ref[4])
+    return ker
+
+
+def test_nan_noise_stops_with_nonfinite_status():
+    n, bad = 1500, 1234
+    p, exo, noise, state, gamma = make_case(n, 1, *CASES["ls-filtered"])
+    noise[bad, 0] = np.nan
+    ker = _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_NONFINITE, bad + 1, 5)
+    assert not np.isfinite(ker[3]).all()
+
+
+def test_tiny_runaway_stops_after_first_step():
+    p, exo, noise, state, gamma = make_case(200, 1, *CASES["paper"])
+    p[lay.P_RUNAWAY] = 1e-7  # below the initial 1 um amplitude
+    _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_RUNAWAY, 1)
+
+
+@pytest.mark.parametrize("name", ["paper", "position-ls-filtered"])
+def test_runaway_mid_run(name):
+    # With 20 % wrong estimates the paper's loop first grows, so a 10 um limit is crossed
+    # part-way through; the step is read off the reference and must be far from round-off.
+    n, limit = 2000, 1e-5
+    p, exo, noise, state, gamma = make_case(n, 1, *CASES[name])
+    _, _, trace, _, _ = run_reference(p, exo, noise, state, gamma)
+    # Positions at the end of sample k are the trace's row k + 1.
+    peak = np.abs(trace[1:, [0, 1, 4, 5]]).max(axis=1)
+    crossing = int(np.argmax(peak > limit))
+    assert 0 < crossing < n - 2, "limit should be crossed part-way"
+    assert np.min(np.abs(peak[:crossing + 1] - limit)) > 1e-6 * limit, "too close to call"
+
+    p[lay.P_RUNAWAY] = limit
+    _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_RUNAWAY, crossing + 1)
