@@ -10,15 +10,6 @@ py.extension_module('_core',
   install: true,
   subdir: 'gyrocli')
 
-py.install_sources(
-  'gyrocli/__init__.py',
-  'gyrocli/_layout.py',
-  'gyrocli/_core.pyi',
-  'gyrocli/angle.py',
-  'gyrocli/cli.py',
-  'gyrocli/config.py',
-  'gyrocli/metrics.py',
-  'gyrocli/signals.py',
-  'gyrocli/simulate.py',
-  'gyrocli/store.py',
-  subdir: 'gyrocli')
+# Every Python module of the package; the compiled kernel is installed above.
+install_subdir('gyrocli', install_dir: py.get_install_dir(),
+  exclude_files: ['_core.pyx'])

@@ -151,5 +151,8 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def entry() -> None:  # pragma: no cover - console-script shim
-    app()
+# Commands that live in their own modules register themselves on the same app.
+from . import cli_report, cli_sweep  # noqa: E402
+
+cli_sweep.register(app)
+cli_report.register(app)
