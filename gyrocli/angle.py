@@ -17,20 +17,24 @@ def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0
 
 
 class Unwrapper:
-    """Unwraps an angle of period pi across chunks."""
+    """Unwraps an angle of period pi across chunks.
+
+    The unwrapped angle is the raw one plus an integer number of half turns, counted in
+    integers, so the result is bit-identical however the signal is cut into chunks.
+    """
 
     def __init__(self) -> None:
-        self.last: float | None = None
+        self.last_raw: float | None = None
+        self.turns = 0
 
     def __call__(self, phi: np.ndarray) -> np.ndarray:
         if phi.size == 0:
             return phi
-        if self.last is None:
-            out = np.unwrap(phi, period=np.pi)
-        else:
-            out = np.unwrap(np.concatenate([[self.last], phi]), period=np.pi)[1:]
-        self.last = float(out[-1])
-        return out
+        prev = phi[0] if self.last_raw is None else self.last_raw
+        steps = np.diff(phi, prepend=prev)
+        turns = self.turns - np.cumsum(np.rint(steps / np.pi).astype(np.int64))
+        self.last_raw, self.turns = float(phi[-1]), int(turns[-1])
+        return phi + np.pi * turns
 
 
 def lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:

@@ -143,8 +143,9 @@ class Observer(_Block):
     adapt: list[THETA_KEYS] = Field(
         default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],
         description="which estimates adapt; the others stay at their initial value")
-    initial_state: Literal["measured", "zero"] = Field(
-        "measured", description="initial state estimate: measured velocity and zero position, or all zero")
+    initial_state: Literal["measured", "zero", "true"] = Field(
+        "measured",
+        description="initial state estimate: measured velocity and zero position, all zero, or the true state")
 
 
 class Controller(_Block):

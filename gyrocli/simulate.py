@@ -76,8 +76,12 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     x0 = np.array([o.semi_major * c, o.semi_major * s, -o.semi_minor * w0 * s, o.semi_minor * w0 * c])
     state = np.zeros(L.NS)
     state[0:4] = x0
-    if ob.initial_state == "measured" and not position:
-        state[6:8] = x0[2:4]  # velocity is what is measured; position is unknown
+    if ob.initial_state == "true":
+        state[4:8] = x0
+    elif ob.initial_state == "measured":
+        # What is measured is known at t = 0; the rest starts at zero.
+        state[6:8] = x0[2:4] if not position else 0.0
+        state[4:6] = x0[0:2] if position else 0.0
     state[8:16] = th0
     g0 = ob.gamma0
     diag = [g0.get(name, 1.0e4) if isinstance(g0, dict) else g0 for name in L.THETA_NAMES]
@@ -149,7 +153,6 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     w0 = 2 * math.pi * sc.controller.w0_hz
     p, state, gamma = kernel_inputs(sc)
     rng = noise_stream(sc.seed if seed is None else seed)
-    truth_theta = true_theta(sc)
     true_phys = {k: getattr(sc.plant, k) for k in PARAM_NAMES}
 
     sos = lowpass(sc.angle.order, sc.angle.cutoff_hz, fs)
@@ -272,7 +275,7 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     }
     # The angle offset (the initial inclination) is arbitrary: the stored measured angle is
     # shifted so that its mean error over the window is zero, as the metrics assume.
-    traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0, truth_theta) if dec else {}
+    traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0) if dec else {}
     result = RunResult(sc, status, int(steps), metrics,
                        traces.pop("time", np.zeros(0)), traces, state.copy(), gamma.copy())
     result.metrics["wall_seconds"] = time.perf_counter() - wall0
@@ -293,8 +296,7 @@ def _keep(store: dict[str, list[np.ndarray]], name: str, value: np.ndarray) -> N
     store.setdefault(name, []).append(np.array(value, copy=True))
 
 
-def _assemble(kept: dict[str, list[np.ndarray]], angle_offset_deg: float,
-              truth_theta: np.ndarray) -> dict[str, np.ndarray]:
+def _assemble(kept: dict[str, list[np.ndarray]], angle_offset_deg: float) -> dict[str, np.ndarray]:
     cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in kept.items()}
     tr = cat.pop("trace", np.zeros((0, L.NT)))
     out = {"time": cat["time"]}

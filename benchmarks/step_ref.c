@@ -1,0 +1,335 @@
+/*
+ * step_ref.c -- plain C baseline of the gyrocli simulation kernel (docs/kernel.md).
+ *
+ * The same sample step as gyrocli/_core.pyx: an optional least-squares update of Gamma,
+ * then `sub` classical RK4 sub-steps of the 48-state right-hand side, then the divergence
+ * check. It exists to tell how far the Cython kernel is from straightforward C compiled with
+ * -O3, so it is written the obvious way: small loops, no hand vectorisation.
+ *
+ * The inputs are the paper's case generated here (sin for Omega and beta, a splitmix64
+ * pseudo-noise of the paper's standard deviation), precomputed into the same exo/noise arrays
+ * the kernel reads so that only the stepping is timed.
+ *
+ * Build and run:
+ *     gcc -O3 -o step_ref step_ref.c -lm
+ *     ./step_ref [-n STEPS] [-s SUB] [-c CASE] [-e OFFSET] [-d]
+ * CASE is paper, ls, ls-filtered (default) or position; the initial estimates are OFFSET times
+ * the true values (default 1.2, the paper's; Omega's estimate starts at 0). Prints one line
+ *     ns_per_step=... steps=... status=... checksum=...
+ * and with -d also the final state and Gamma (%.17g), which the Python side can compare with
+ * the reference stepper.
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#define NS 48
+#define NTH 8
+#define NG 64
+
+enum { STATUS_OK = 0, STATUS_NONFINITE = 1, STATUS_RUNAWAY = 2 };
+
+typedef struct {
+    double m, kxx, kyy, kxy, dxx, dyy, dxy;
+    double w0sq;
+    double g1x, g1y, g2x, g2y;
+    int meas_pos;
+    double s[NTH], mask[NTH], q[NTH];
+    double wx, wy;
+    int gain_ls, filtered;
+    double dt;
+    int sub;
+    double runaway;
+} params;
+
+/* dX = f(X, Omega, bx, by, nx, ny; Gamma) */
+static void rhs(const params *P, const double *X, double omega, double bx, double by,
+                double nx, double ny, const double *G, double *dX)
+{
+    const double x = X[0], y = X[1], vx = X[2], vy = X[3];
+    const double xh = X[4], yh = X[5], vxh = X[6], vyh = X[7];
+    const double *th = X + 8;
+    const double *eps = X + 16;
+
+    /* controller (eq. 5) */
+    const double mh = 1.0 / th[7];
+    const double ux = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - P->w0sq * xh) + bx;
+    const double uy = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - P->w0sq * yh) + by;
+
+    /* plant (eq. 1) */
+    dX[0] = vx;
+    dX[1] = vy;
+    dX[2] = (ux - P->dxx * vx - P->dxy * vy - P->kxx * x - P->kxy * y) / P->m + 2.0 * omega * vy;
+    dX[3] = (uy - P->dxy * vx - P->dyy * vy - P->kxy * x - P->kyy * y) / P->m - 2.0 * omega * vx;
+
+    /* innovation */
+    double ex, ey;
+    if (P->meas_pos) {
+        ex = x + nx - xh;
+        ey = y + ny - yh;
+    } else {
+        ex = vx + nx - vxh;
+        ey = vy + ny - vyh;
+    }
+
+    /* observer (eq. 3-4) */
+    dX[4] = vxh + P->g1x * ex;
+    dX[5] = vyh + P->g1y * ey;
+    dX[6] = -th[1] * xh - th[3] * yh - th[4] * vxh - th[6] * vyh + 2.0 * th[0] * vyh
+            + th[7] * ux + P->g2x * ex;
+    dX[7] = -th[3] * xh - th[2] * yh - th[6] * vxh - th[5] * vyh - 2.0 * th[0] * vxh
+            + th[7] * uy + P->g2y * ey;
+
+    /* regressors, scaled and masked */
+    const double phix[NTH] = {2.0 * vyh, -xh, 0.0, -yh, -vxh, 0.0, -vyh, ux};
+    const double phiy[NTH] = {-2.0 * vxh, 0.0, -yh, -xh, 0.0, -vyh, -vxh, uy};
+
+    /* regressor filters and the update direction r */
+    double r[NTH];
+    const int out = P->meas_pos ? 0 : 2; /* offset of outx_j within a filter's 4 entries */
+    for (int j = 0; j < NTH; j++) {
+        const double sm = P->s[j] * P->mask[j];
+        const double psix = sm * phix[j], psiy = sm * phiy[j];
+        const double *e4 = eps + 4 * j;
+        const double epx = e4[0], epy = e4[1], evx = e4[2], evy = e4[3];
+        const double outx = e4[out], outy = e4[out + 1];
+        double *d4 = dX + 16 + 4 * j;
+        d4[0] = evx - P->g1x * outx;
+        d4[1] = evy - P->g1y * outy;
+        d4[2] = -th[1] * epx - th[3] * epy - th[4] * evx - th[6] * evy + 2.0 * th[0] * evy
+                - P->g2x * outx + psix;
+        d4[3] = -th[3] * epx - th[2] * epy - th[6] * evx - th[5] * evy - 2.0 * th[0] * evx
+                - P->g2y * outy + psiy;
+        r[j] = P->filtered ? outx * P->wx * ex + outy * P->wy * ey : psix * ex + psiy * ey;
+    }
+
+    /* parameter update th' = s * mask * Gamma r */
+    for (int i = 0; i < NTH; i++) {
+        double acc = 0.0;
+        for (int j = 0; j < NTH; j++)
+            acc += G[i * NTH + j] * r[j];
+        dX[8 + i] = P->s[i] * P->mask[i] * acc;
+    }
+}
+
+/* Gamma <- Gamma - G M^-1 G^T + dt diag(Q), upper triangle computed and mirrored. */
+static void gamma_update(const params *P, const double *X, double *G)
+{
+    const int out = P->meas_pos ? 0 : 2;
+    double zx[NTH], zy[NTH], gx[NTH], gy[NTH];
+    for (int j = 0; j < NTH; j++) {
+        zx[j] = X[16 + 4 * j + out];
+        zy[j] = X[16 + 4 * j + out + 1];
+    }
+    for (int i = 0; i < NTH; i++) { /* G = Gamma Z^T */
+        double ax = 0.0, ay = 0.0;
+        for (int j = 0; j < NTH; j++) {
+            ax += G[i * NTH + j] * zx[j];
+            ay += G[i * NTH + j] * zy[j];
+        }
+        gx[i] = ax;
+        gy[i] = ay;
+    }
+    double m00 = 1.0 / (P->wx * P->dt), m11 = 1.0 / (P->wy * P->dt), m01 = 0.0, m10 = 0.0;
+    for (int j = 0; j < NTH; j++) { /* M += Z Gamma Z^T = Z G */
+        m00 += zx[j] * gx[j];
+        m01 += zx[j] * gy[j];
+        m10 += zy[j] * gx[j];
+        m11 += zy[j] * gy[j];
+    }
+    const double det = m00 * m11 - m01 * m10;
+    const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
+    for (int i = 0; i < NTH; i++) {
+        for (int j = i; j < NTH; j++) {
+            const double corr = gx[i] * (i00 * gx[j] + i01 * gy[j])
+                              + gy[i] * (i10 * gx[j] + i11 * gy[j]);
+            double v = G[i * NTH + j] - corr;
+            if (i == j)
+                v += P->dt * P->q[i];
+            G[i * NTH + j] = v;
+            G[j * NTH + i] = v;
+        }
+    }
+}
+
+/* Runs n samples; returns the status and sets *steps_done. */
+static int simulate(const params *P, const double *exo, const double *noise, long n,
+                    double *X, double *G, long *steps_done)
+{
+    const double h = P->dt / P->sub;
+    double k1[NS], k2[NS], k3[NS], k4[NS], tmp[NS];
+    for (long k = 0; k < n; k++) {
+        const double nx = noise[2 * k], ny = noise[2 * k + 1];
+        if (P->gain_ls)
+            gamma_update(P, X, G);
+        for (int i = 0; i < P->sub; i++) {
+            const double *e0 = exo + 3 * (2 * (k * P->sub + i));
+            const double *e1 = e0 + 3, *e2 = e0 + 6;
+            rhs(P, X, e0[0], e0[1], e0[2], nx, ny, G, k1);
+            for (int j = 0; j < NS; j++) tmp[j] = X[j] + 0.5 * h * k1[j];
+            rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k2);
+            for (int j = 0; j < NS; j++) tmp[j] = X[j] + 0.5 * h * k2[j];
+            rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k3);
+            for (int j = 0; j < NS; j++) tmp[j] = X[j] + h * k3[j];
+            rhs(P, tmp, e2[0], e2[1], e2[2], nx, ny, G, k4);
+            for (int j = 0; j < NS; j++)
+                X[j] += (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
+        }
+        int finite = 1;
+        for (int j = 0; j < NS; j++) finite &= isfinite(X[j]) != 0;
+        for (int j = 0; j < NTH; j++) finite &= isfinite(G[j * NTH + j]) != 0;
+        if (!finite) {
+            *steps_done = k + 1;
+            return STATUS_NONFINITE;
+        }
+        if (fabs(X[0]) > P->runaway || fabs(X[1]) > P->runaway || fabs(X[4]) > P->runaway
+            || fabs(X[5]) > P->runaway) {
+            *steps_done = k + 1;
+            return STATUS_RUNAWAY;
+        }
+    }
+    *steps_done = n;
+    return STATUS_OK;
+}
+
+/* splitmix64: a tiny, well-mixed deterministic generator the Python side can replicate. */
+static uint64_t splitmix64(uint64_t *s)
+{
+    uint64_t z = (*s += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+/* Paper's case: plant, gains and initial estimates as in tests/test_kernel_reference.py. */
+static void paper_case(params *P, double *X, double *G, int sub, int gain_ls, int filtered,
+                       int meas_pos, double offset, double *noise_sd)
+{
+    const double pi = 3.14159265358979323846;
+    const double w0 = 2.0 * pi * 3200.0;
+    memset(P, 0, sizeof *P);
+    P->m = 1.8e-7;
+    P->kxx = 63.96; P->kyy = 95.92; P->kxy = 12.78;
+    P->dxx = 3.6e-6; P->dyy = 4.5e-6; P->dxy = 3.6e-7;
+    P->w0sq = w0 * w0;
+    P->meas_pos = meas_pos;
+    if (meas_pos) {
+        P->g1x = P->g1y = 2e4;
+        P->g2x = P->g2y = 1e8;
+        *noise_sd = 1e-9;
+    } else {
+        P->g2x = P->g2y = 1e4;
+        *noise_sd = 20e-6;
+    }
+    const double truth[NTH] = {0.0, P->kxx / P->m, P->kyy / P->m, P->kxy / P->m,
+                               P->dxx / P->m, P->dyy / P->m, P->dxy / P->m, 1.0 / P->m};
+    for (int j = 0; j < NTH; j++) {
+        P->s[j] = j == 0 ? 1000.0 : truth[j];
+        P->mask[j] = 1.0;
+        P->q[j] = j == 0 ? 1e-2 : 0.0;
+    }
+    P->wx = P->wy = 1e4;
+    P->gain_ls = gain_ls;
+    P->filtered = filtered;
+    P->dt = 5e-6;
+    P->sub = sub;
+    P->runaway = 1e-3;
+
+    memset(X, 0, NS * sizeof *X);
+    X[0] = 1e-6; X[3] = 0.3e-6 * w0;
+    X[6] = X[2]; X[7] = X[3];
+    for (int j = 0; j < NTH; j++)
+        X[8 + j] = offset * truth[j];
+    for (int i = 0; i < NG; i++)
+        G[i] = (i % (NTH + 1) == 0) ? 1e-3 : 0.0;
+}
+
+static void usage(const char *argv0)
+{
+    fprintf(stderr, "usage: %s [-n STEPS] [-s SUB] [-c paper|ls|ls-filtered|position]"
+                    " [-e OFFSET] [-d]\n",
+            argv0);
+    exit(2);
+}
+
+int main(int argc, char **argv)
+{
+    long n = 200000;
+    int sub = 1, dump = 0, gain_ls = 1, filtered = 1, meas_pos = 0;
+    double offset = 1.2;
+    for (int a = 1; a < argc; a++) {
+        if (!strcmp(argv[a], "-n") && a + 1 < argc) {
+            n = atol(argv[++a]);
+        } else if (!strcmp(argv[a], "-s") && a + 1 < argc) {
+            sub = atoi(argv[++a]);
+        } else if (!strcmp(argv[a], "-c") && a + 1 < argc) {
+            const char *c = argv[++a];
+            if (!strcmp(c, "paper")) { gain_ls = 0; filtered = 0; meas_pos = 0; }
+            else if (!strcmp(c, "ls")) { gain_ls = 1; filtered = 0; meas_pos = 0; }
+            else if (!strcmp(c, "ls-filtered")) { gain_ls = 1; filtered = 1; meas_pos = 0; }
+            else if (!strcmp(c, "position")) { gain_ls = 1; filtered = 1; meas_pos = 1; }
+            else usage(argv[0]);
+        } else if (!strcmp(argv[a], "-e") && a + 1 < argc) {
+            offset = atof(argv[++a]);
+        } else if (!strcmp(argv[a], "-d")) {
+            dump = 1;
+        } else {
+            usage(argv[0]);
+        }
+    }
+    if (n < 1 || sub < 1)
+        usage(argv[0]);
+
+    params P;
+    double X[NS], G[NG], noise_sd;
+    paper_case(&P, X, G, sub, gain_ls, filtered, meas_pos, offset, &noise_sd);
+
+    /* Inputs precomputed outside the timed loop, as the kernel receives them from Python. */
+    const long nexo = 2 * n * sub + 1;
+    double *exo = malloc(3 * nexo * sizeof *exo);
+    double *noise = malloc(2 * n * sizeof *noise);
+    if (!exo || !noise) {
+        fprintf(stderr, "out of memory\n");
+        return 1;
+    }
+    const double pi = 3.14159265358979323846;
+    const double half_h = P.dt / sub / 2.0;
+    for (long j = 0; j < nexo; j++) {
+        const double t = j * half_h;
+        exo[3 * j] = (200.0 * pi / 180.0) * sin(2.0 * pi * 10.0 * t);
+        exo[3 * j + 1] = exo[3 * j + 2] = 7.27e-6 * sin(2.0 * pi * 500.0 * t);
+    }
+    /* Uniform on [-sqrt3, sqrt3) sigma: the paper's variance; the distribution is immaterial
+     * to the arithmetic per step. */
+    uint64_t seed = 2011;
+    const double amp = noise_sd * sqrt(3.0);
+    for (long k = 0; k < 2 * n; k++) {
+        const double u = (double)(splitmix64(&seed) >> 11) * 0x1.0p-53;
+        noise[k] = amp * (2.0 * u - 1.0);
+    }
+
+    struct timespec t0, t1;
+    long steps_done = 0;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    const int status = simulate(&P, exo, noise, n, X, G, &steps_done);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    const double ns = (t1.tv_sec - t0.tv_sec) * 1e9 + (t1.tv_nsec - t0.tv_nsec);
+
+    /* The checksum uses every output, so the optimiser cannot drop any of the work. */
+    double checksum = 0.0;
+    for (int j = 0; j < NS; j++) checksum += X[j] * (j + 1);
+    for (int j = 0; j < NG; j++) checksum += G[j];
+    printf("ns_per_step=%.3f steps=%ld status=%d checksum=%.17g\n",
+           ns / (double)steps_done, steps_done, status, checksum);
+    if (dump) {
+        for (int j = 0; j < NS; j++) printf("state %d %.17g\n", j, X[j]);
+        for (int j = 0; j < NG; j++) printf("gamma %d %.17g\n", j, G[j]);
+    }
+    free(exo);
+    free(noise);
+    return 0;
+}

@@ -1,0 +1,2 @@
+angle:
+  cutoff_hz: 100000.0

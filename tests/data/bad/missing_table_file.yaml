@@ -1,0 +1,3 @@
+rate:
+  kind: table
+  file: no_such_table.csv

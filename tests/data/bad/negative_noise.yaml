@@ -1,0 +1,2 @@
+noise:
+  sigma: -1.0e-5

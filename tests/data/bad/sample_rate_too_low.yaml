@@ -1,0 +1,2 @@
+simulation:
+  sample_rate: 5000.0

@@ -1,0 +1,2 @@
+plant:
+  mass: 1.0e-7

@@ -1,0 +1,2 @@
+observer:
+  kind: particle_filter

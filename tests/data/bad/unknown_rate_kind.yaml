@@ -1,0 +1,2 @@
+rate:
+  kind: wobble

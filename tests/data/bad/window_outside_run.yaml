@@ -1,0 +1,2 @@
+metrics:
+  angle_window: [0.5, 2.0]

@@ -1,0 +1,2 @@
+plant:
+  m: heavy

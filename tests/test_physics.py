@@ -1,0 +1,128 @@
+"""Independent checks of the numbers: analytic solutions, not the code's own output."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gyrocli import _core
+from gyrocli import _layout as L
+from gyrocli.angle import CausalFilter, Unwrapper, dc_group_delay, lowpass, orbit_angle
+from gyrocli.simulate import kernel_inputs, run
+
+from conftest import short_scenario
+
+
+def ideal(**extra):
+    """Perfect estimates, no noise, no adaptation: the compensated gyroscope of eq. 6."""
+    base = {"noise.sigma": 0.0, "observer.initial_error": 0.0, "observer.adapt": [],
+            "observer.initial_state": "true", "observer.gain_law": "constant"}
+    return short_scenario(**{**base, **extra})
+
+
+@pytest.mark.parametrize("rate_dps", [100.0, -300.0])
+def test_orbit_precesses_at_minus_omega(rate_dps):
+    # x'' + w0^2 x = 2 Omega y' (and y) has the exact solution z = e^{-i Omega t}(...): the
+    # ellipse turns at -Omega (Friedland & Hutton). beta off so the orbit is a clean ellipse.
+    sc = ideal(**{"rate": {"kind": "constant", "value_dps": rate_dps},
+                  "observer.initial_omega_dps": rate_dps,
+                  "excitation.x.amplitude_n": 0.0, "excitation.y.amplitude_n": 0.0})
+    res = run(sc)
+    t, phi = res.time, res.traces["phi"]
+    slope = np.polyfit(t, phi, 1)[0]
+    assert slope == pytest.approx(-rate_dps, rel=1e-4)
+    # Within each orbit eq. 11 wobbles by about Omega/w0 (the orbit runs at sqrt(w0^2 + Omega^2)).
+    w0 = 2 * math.pi * sc.controller.w0_hz
+    assert np.max(np.abs(phi - phi[0] + rate_dps * t)) < 1.5 * math.degrees(abs(math.radians(rate_dps)) / w0)
+
+
+def test_perfect_estimates_track_exactly():
+    res = run(ideal(rate={"kind": "constant", "value_dps": 0.0}))
+    tr = res.traces
+    assert np.max(np.abs(tr["xh"] - tr["x"])) < 1e-15
+    assert np.max(np.abs(tr["vxh"] - tr["vx"])) < 1e-11
+
+
+def test_zero_state_zero_input_stays_zero():
+    sc = ideal()
+    p, state, gamma = kernel_inputs(sc)
+    state[0:8] = 0.0
+    n = 500
+    exo = np.zeros((2 * n * sc.simulation.substeps + 1, 3))
+    trace = np.empty((n, L.NT))
+    status, steps, _ = _core.simulate(p, exo, np.zeros((n, 2)), state, gamma, trace, 1)
+    assert (status, steps) == (0, n)
+    assert not np.any(trace[:, 0:8]) and not np.any(state[0:8]) and not np.any(state[16:])
+
+
+def test_eq11_recovers_the_inclination_of_an_ellipse():
+    # eq. 7: an ellipse of axes a, b inclined by phi, at any orbital angle theta.
+    w0, a, b = 2 * math.pi * 3200, 1e-6, 0.3e-6
+    theta = np.linspace(0, 2 * math.pi, 50)
+    for phi in (-1.2, -0.3, 0.0, 0.4, 1.5):
+        c, s = math.cos(phi), math.sin(phi)
+        x = a * np.cos(theta) * c - b * np.sin(theta) * s
+        y = a * np.cos(theta) * s + b * np.sin(theta) * c
+        vx = w0 * (-a * np.sin(theta) * c - b * np.cos(theta) * s)
+        vy = w0 * (-a * np.sin(theta) * s + b * np.cos(theta) * c)
+        np.testing.assert_allclose(orbit_angle(x, y, vx, vy, w0), phi, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", [2, 5, 8])
+def test_butterworth_dc_gain_and_group_delay(order):
+    fs, fc = 200e3, 200.0
+    sos = lowpass(order, fc, fs)
+    y = CausalFilter(sos)(np.ones(20000))
+    assert y[-1] == pytest.approx(1.0, abs=1e-9)
+    # Analog Butterworth: tau(0) = 1 / (wc sin(pi / 2n)); the bilinear map barely moves it.
+    analytic = 1.0 / (2 * math.pi * fc * math.sin(math.pi / (2 * order)))
+    assert dc_group_delay(sos, fs) == pytest.approx(analytic, rel=1e-3)
+
+
+def test_unwrap_across_chunks_equals_one_pass():
+    rng = np.random.default_rng(0)
+    phi = np.cumsum(rng.normal(0, 0.4, 5000))
+    wrapped = 0.5 * np.arctan2(np.sin(2 * phi), np.cos(2 * phi))
+    one = Unwrapper()(wrapped)
+    u = Unwrapper()
+    parts = np.concatenate([u(c) for c in np.array_split(wrapped, 7)])
+    np.testing.assert_array_equal(one, parts)
+    np.testing.assert_allclose(one - one[0], phi - phi[0], atol=1e-9)
+
+
+def test_chunked_run_equals_one_run():
+    whole = run(short_scenario(**{"simulation.chunk_steps": 100_000}))
+    parts = run(short_scenario(**{"simulation.chunk_steps": 1234}))
+    for name, value in whole.traces.items():
+        if name == "angle_measured":  # its offset is a window mean, merged chunk by chunk
+            np.testing.assert_allclose(value, parts.traces[name], rtol=0, atol=1e-12)
+        else:
+            np.testing.assert_array_equal(value, parts.traces[name], err_msg=name)
+    np.testing.assert_array_equal(whole.final_state, parts.final_state)
+    np.testing.assert_array_equal(whole.final_gamma, parts.final_gamma)
+    for key in ("angle_error_std_deg", "omega_error_std_dps", "angle_error_max_deg"):
+        assert whole.metrics[key] == pytest.approx(parts.metrics[key], rel=1e-9)
+
+
+def test_same_seed_same_bits_other_seed_differs():
+    a, b = run(short_scenario(seed=3)), run(short_scenario(seed=3))
+    c = run(short_scenario(seed=4))
+    np.testing.assert_array_equal(a.traces["zx"], b.traces["zx"])
+    np.testing.assert_array_equal(a.final_state, b.final_state)
+    assert not np.array_equal(a.traces["zx"], c.traces["zx"])
+
+
+def test_noise_has_the_requested_sigma():
+    res = run(short_scenario(**{"noise.sigma": 3e-5}))
+    noise = res.traces["zx"] - res.traces["vx"]
+    assert np.std(noise) == pytest.approx(3e-5, rel=0.02)
+
+
+def test_divergence_is_reported_with_its_step():
+    res = run(short_scenario(**{"simulation.runaway_m": 5e-7}))
+    assert res.status == "diverged"
+    assert 0 < res.steps < 10_000
+    assert res.metrics["diverged_at_s"] == pytest.approx(res.steps / 200e3)
+    assert res.time.size == res.steps
