@@ -96,7 +96,8 @@ def test_chunked_run_equals_one_run():
     whole = run(short_scenario(**{"simulation.chunk_steps": 100_000}))
     parts = run(short_scenario(**{"simulation.chunk_steps": 1234}))
     for name, value in whole.traces.items():
-        if name == "angle_measured":  # its offset is a window mean, merged chunk by chunk
+        # Running integrals and the window-mean offset are summed chunk by chunk: round-off.
+        if name in ("angle_measured", "angle_true", "angle_rate_integrated"):
             np.testing.assert_allclose(value, parts.traces[name], rtol=0, atol=1e-12)
         else:
             np.testing.assert_array_equal(value, parts.traces[name], err_msg=name)
