@@ -45,6 +45,7 @@ __all__ = [
     "filter_rhs",
     "gamma_update",
     "innovation",
+    "measurement",
     "observer_rhs",
     "plant_rhs",
     "reference_simulate",
@@ -523,7 +524,11 @@ def trace_row(state: np.ndarray, exo_row: np.ndarray, noise: np.ndarray, par: Pa
 
 
 def _diverged(state: np.ndarray, gamma: np.ndarray, par: Params) -> int:
-    """Status after a sample: non-finite first, then runaway."""
+    """Status after a sample (step 3 of the spec).
+
+    Non-finite is tested first: a NaN position compares False against the runaway limit, so
+    the order matters only for which code a NaN run reports.
+    """
     if not (np.all(np.isfinite(state)) and np.all(np.isfinite(np.diag(gamma)))):
         return lay.STATUS_NONFINITE
     positions = np.abs(np.array([state[0], state[1], state[4], state[5]]))

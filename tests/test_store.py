@@ -1,0 +1,92 @@
+"""The HDF5 file: readable by h5py and xarray, written atomically, read back faithfully."""
+
+from __future__ import annotations
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from gyrocli import store
+from gyrocli.config import ScenarioError
+from gyrocli.simulate import run
+
+from conftest import short_scenario
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run(short_scenario())
+
+
+def test_h5py_layout(result, tmp_path):
+    path = store.write_run(tmp_path / "r.h5", result)
+    with h5py.File(path, "r") as f:
+        assert f.attrs["schema_version"] == store.SCHEMA_VERSION
+        assert f.attrs["complete"] == 1
+        assert len(f.attrs["scenario_sha256"]) == 64
+        assert "plant:" in f.attrs["scenario_yaml"]
+        assert json.loads(f.attrs["library_versions"])["h5py"] == h5py.__version__
+        assert f["time"].attrs["units"] == "s"
+        for name in ("x", "x_hat", "omega_hat", "ux", "phi", "angle_measured", "angle_true"):
+            ds = f[name]
+            assert ds.shape == f["time"].shape
+            assert ds.attrs["units"] and ds.attrs["long_name"]
+            assert ds.dims[0][0] == f["time"]
+        assert f["metrics"].attrs["param_rel_error.m"] == pytest.approx(
+            result.metrics["param_rel_error"]["m"])
+    assert store.is_complete(path)
+
+
+def test_xarray_opens_it(result, tmp_path):
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    path = store.write_run(tmp_path / "r.h5", result)
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        assert "time" in ds.coords
+        assert ds["x_hat"].dims == ("time",)
+        assert ds["vx"].attrs["units"] == "m/s"
+        np.testing.assert_array_equal(ds["x"].values, result.traces["x"])
+
+
+def test_read_back_same_objects(result, tmp_path):
+    path = store.write_run(tmp_path / "r.h5", result)
+    back = store.read_run(path)
+    assert back.scenario == result.scenario
+    assert back.metrics == json.loads(json.dumps(result.metrics))
+    np.testing.assert_array_equal(back.traces["vy_hat"], result.traces["vyh"])
+    np.testing.assert_array_equal(back.time, result.time)
+    with pytest.raises(ScenarioError, match="no signal"):
+        store.read_run(path, signals=("nonexistent",))
+
+
+def test_interrupted_write_leaves_nothing(result, tmp_path, monkeypatch):
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(store, "flatten", boom)
+    with pytest.raises(KeyboardInterrupt):
+        store.write_run(tmp_path / "r.h5", result)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_incomplete_file_is_not_a_run(tmp_path):
+    path = tmp_path / "half.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["complete"] = 0
+    assert not store.is_complete(path)
+    with pytest.raises(ScenarioError, match="not a complete"):
+        store.read_run(path)
+    (tmp_path / "junk.h5").write_text("not hdf5")
+    assert not store.is_complete(tmp_path / "junk.h5")
+
+
+def test_traces_off_and_decimated(tmp_path):
+    res = run(short_scenario(**{"output.decimate": 10}))
+    assert res.time.size == 1000
+    np.testing.assert_allclose(np.diff(res.time), 10 / 200e3)
+    off = run(short_scenario(**{"output.traces": False}))
+    assert off.time.size == 0 and off.metrics["angle_error_std_deg"] == res.metrics["angle_error_std_deg"]
+    path = store.write_run(tmp_path / "off.h5", off)
+    assert store.read_metrics(path)["steps"] == 10_000
