@@ -66,7 +66,7 @@ def test_diverged_run_exit_3_file_marked(short_yaml, tmp_path):
 def test_real_subprocess(short_yaml, tmp_path):
     out = tmp_path / "s.h5"
     proc = subprocess.run([sys.executable, "-m", "gyrocli", "run", str(short_yaml), "-o", str(out), "--json"],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["status"] == "ok"
     assert out.exists()
