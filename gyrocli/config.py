@@ -336,3 +336,42 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
 def scenario_yaml(scenario: Scenario) -> str:
     """The resolved scenario as YAML text (what is stored in every output file)."""
     return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
+
+
+def reference_markdown() -> str:
+    """Every scenario key with its default and description, generated from the models."""
+    lines = ["# Scenario reference", "",
+             "Generated from `gyrocli/config.py` by `python scripts/gen_reference.py`; do not edit.",
+             "Every key can be set from the command line: `gyro run S.yaml --set dotted.key=value`.", ""]
+
+    def walk(model: type[BaseModel], prefix: str) -> None:
+        rows = []
+        nested = []
+        for name, info in model.model_fields.items():
+            key = f"{prefix}{name}"
+            ann = info.annotation
+            sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+            if sub is not None:
+                nested.append((key, sub))
+                continue
+            if name == "rate" and prefix == "":
+                nested.append((key, None))
+                continue
+            default = info.get_default(call_default_factory=True)
+            rows.append(f"| `{key}` | `{default!r}` | {info.description or ''} |")
+        if rows:
+            lines.extend([f"## `{prefix.rstrip('.') or 'top level'}`", "", "| key | default | meaning |",
+                          "|---|---|---|", *rows, ""])
+        for key, sub in nested:
+            if sub is None:
+                lines.extend([f"## `rate` (one of, by `rate.kind`)", ""])
+                for cls in (RatePaper, RateConstant, RateStep, RateSine, RateChirp, RateTable):
+                    kind = cls.model_fields["kind"].annotation.__args__[0]
+                    lines.append(f"- `kind: {kind}`: " + "; ".join(
+                        f"`{n}` ({f.description})" for n, f in cls.model_fields.items() if n != "kind"))
+                lines.append("")
+            else:
+                walk(sub, key + ".")
+
+    walk(Scenario, "")
+    return "\n".join(lines) + "\n"

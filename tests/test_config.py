@@ -114,3 +114,10 @@ def test_rate_table_relative_to_scenario(tmp_path):
     from gyrocli.signals import rate
 
     np.testing.assert_allclose(rate(sc, np.array([0.25, 0.75])), np.deg2rad([50.0, 100.0]))
+
+
+def test_reference_doc_is_current():
+    from gyrocli.config import reference_markdown
+
+    doc = Path(__file__).resolve().parent.parent / "docs" / "reference.md"
+    assert doc.read_text() == reference_markdown(), "run python scripts/gen_reference.py"
