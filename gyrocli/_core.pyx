@@ -7,7 +7,7 @@ plain-NumPy twin in ``tests/reference_stepper.py`` is checked against this file.
 here allocates or touches Python objects inside the step loop.
 """
 
-from libc.math cimport fabs, isfinite
+from libc.math cimport exp, fabs, isfinite
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 # Indices of the flat parameter vector (must match gyrocli/_layout.py).
@@ -25,8 +25,11 @@ cdef enum:
     P_DT = 41
     P_SUB = 42
     P_RUNAWAY = 43
-    NP = 44
-    NS = 48
+    P_AUG = 44
+    P_QDECAY = 45
+    NP = 46
+    NS = 53
+    S_CLOCK = 52
     NT = 20
 
 cdef enum:
@@ -48,6 +51,8 @@ cdef struct Params:
     double dt, h
     int sub
     double runaway
+    int aug           # 1: adapt on the augmented error (swapping lemma)
+    double qdecay     # time constant of the process noise on th1..th7 (s); 0: constant
 
 
 cdef Params fill_params(const double[::1] p):
@@ -69,6 +74,8 @@ cdef Params fill_params(const double[::1] p):
     P.sub = <int>p[P_SUB]
     P.h = P.dt / P.sub
     P.runaway = p[P_RUNAWAY]
+    P.aug = <int>p[P_AUG]
+    P.qdecay = p[P_QDECAY]
     return P
 
 
@@ -83,12 +90,28 @@ cdef inline void control(const Params* P, const double* X, double bx, double by,
                   - P.w0sq * X[5]) + by
 
 
+cdef inline void error_filter(const Params* P, const double* th, const double* eps,
+                              double fx, double fy, double* deps,
+                              double* outx, double* outy) noexcept nogil:
+    # The observer's error dynamics (docs/kernel.md), driven by (fx, fy); out = innovation.
+    if P.meas_pos:
+        outx[0] = eps[0]; outy[0] = eps[1]
+    else:
+        outx[0] = eps[2]; outy[0] = eps[3]
+    deps[0] = eps[2] - P.g1x * outx[0]
+    deps[1] = eps[3] - P.g1y * outy[0]
+    deps[2] = (-th[1] * eps[0] - th[3] * eps[1] - th[4] * eps[2] - th[6] * eps[3]
+               + 2.0 * th[0] * eps[3] - P.g2x * outx[0] + fx)
+    deps[3] = (-th[3] * eps[0] - th[2] * eps[1] - th[6] * eps[2] - th[5] * eps[3]
+               - 2.0 * th[0] * eps[2] - P.g2y * outy[0] + fy)
+
+
 cdef inline void rhs(const Params* P, const double* X, double om, double bx, double by,
                      double nx, double ny, const double* G, double* dX) noexcept nogil:
     cdef const double* th = X + 8
-    cdef const double* eps
-    cdef double* deps
-    cdef double ux, uy, ex, ey, rx, ry, outx, outy, acc
+    cdef double ux, uy, ex, ey, outx, outy, acc, fx = 0.0, fy = 0.0, zqx = 0.0, zqy = 0.0
+    cdef double zx[8]
+    cdef double zy[8]
     cdef double phix[8]
     cdef double phiy[8]
     cdef double r[8]
@@ -130,26 +153,28 @@ cdef inline void rhs(const Params* P, const double* X, double om, double bx, dou
     phix[6] = -X[7];      phiy[6] = -X[6]
     phix[7] = ux;         phiy[7] = uy
 
-    # Regressor filters (copies of the observer's error dynamics) and update direction.
+    # Regressor filters: copies of the observer's error dynamics, one per parameter (Z = H[psi]).
     for j in range(8):
         phix[j] *= P.sm[j]
         phiy[j] *= P.sm[j]
-        eps = X + 16 + 4 * j
-        deps = dX + 16 + 4 * j
-        if P.meas_pos:
-            outx = eps[0]; outy = eps[1]
-        else:
-            outx = eps[2]; outy = eps[3]
-        deps[0] = eps[2] - P.g1x * outx
-        deps[1] = eps[3] - P.g1y * outy
-        deps[2] = (-th[1] * eps[0] - th[3] * eps[1] - th[4] * eps[2] - th[6] * eps[3]
-                   + 2.0 * th[0] * eps[3] - P.g2x * outx + phix[j])
-        deps[3] = (-th[3] * eps[0] - th[2] * eps[1] - th[6] * eps[2] - th[5] * eps[3]
-                   - 2.0 * th[0] * eps[2] - P.g2y * outy + phiy[j])
+        error_filter(P, th, X + 16 + 4 * j, phix[j], phiy[j], dX + 16 + 4 * j, &zx[j], &zy[j])
+        # psi^T q_hat and Z q_hat, for the augmented error.
+        fx = fx + phix[j] * th[j] / P.s[j]
+        fy = fy + phiy[j] * th[j] / P.s[j]
+        zqx = zqx + zx[j] * th[j] / P.s[j]
+        zqy = zqy + zy[j] * th[j] / P.s[j]
+    # The same filter driven by psi^T q_hat: e + H[psi^T q_hat] - H[psi]^T q_hat equals
+    # H[psi]^T q_err exactly, without assuming the estimates move slowly (swapping lemma).
+    error_filter(P, th, X + 48, fx, fy, dX + 48, &outx, &outy)
+    if P.aug:
+        ex = ex + outx - zqx
+        ey = ey + outy - zqy
+    for j in range(8):
         if P.filtered:
-            r[j] = outx * P.wx * ex + outy * P.wy * ey
+            r[j] = zx[j] * P.wx * ex + zy[j] * P.wy * ey
         else:
             r[j] = phix[j] * ex + phiy[j] * ey
+    dX[S_CLOCK] = 0.0  # the clock advances once per sample, outside the integrator
 
     # Parameter update th' = S Gamma r (masked rows stay put).
     for i in range(8):
@@ -165,7 +190,7 @@ cdef inline void gamma_update(const Params* P, const double* X, double* G) noexc
     cdef double zy[8]
     cdef double gx[8]
     cdef double gy[8]
-    cdef double a, b, c, det, ia, ib, ic
+    cdef double a, b, c, det, ia, ib, ic, fade
     cdef int i, j
     cdef const double* eps
     for j in range(8):
@@ -193,12 +218,15 @@ cdef inline void gamma_update(const Params* P, const double* X, double* G) noexc
     ia = c / det
     ib = -b / det
     ic = a / det
+    # Early information is gathered with 20 %-wrong estimates and is biased; process noise on
+    # the constant parameters forgets it, and fades so the estimates settle (Omega keeps its own).
+    fade = exp(-X[S_CLOCK] / P.qdecay) if P.qdecay > 0 else 1.0
     for i in range(8):
         for j in range(i, 8):
             G[8 * i + j] = G[8 * i + j] - (gx[i] * (ia * gx[j] + ib * gy[j])
                                            + gy[i] * (ib * gx[j] + ic * gy[j]))
             if i == j:
-                G[8 * i + j] = G[8 * i + j] + P.dt * P.q[i]
+                G[8 * i + j] = G[8 * i + j] + P.dt * P.q[i] * (fade if i > 0 else 1.0)
             else:
                 G[8 * j + i] = G[8 * i + j]
 
@@ -253,7 +281,7 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
     if p.shape[0] != NP:
         raise ValueError(f"p must have {NP} entries, got {p.shape[0]}")
     if state.shape[0] != NS or gamma.shape[0] != 64:
-        raise ValueError("state must have 48 entries and gamma 64")
+        raise ValueError(f"state must have {NS} entries and gamma 64")
     cdef Params P = fill_params(p)
     cdef Py_ssize_t n = noise.shape[0]
     if P.sub < 1 or decimate < 1:
@@ -304,6 +332,7 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
             for s in range(P.sub):
                 e = &exo[2 * (k * P.sub + s), 0]
                 rk4(&P, X, e, e + 3, e + 6, nx, ny, G, k1, k2, k3, k4, tmp)
+            X[S_CLOCK] = X[S_CLOCK] + P.dt
             steps = k + 1
             status = check(&P, X, G)
             if status != STATUS_OK:

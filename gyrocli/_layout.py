@@ -16,14 +16,18 @@ P_GAIN_LS = 39
 P_FILTERED = 40
 P_DT, P_SUB = 41, 42
 P_RUNAWAY = 43
-NP = 44
+P_AUG = 44
+P_QDECAY = 45
+NP = 46
 
 # State vector.
-NS = 48
+NS = 53
 S_PLANT = slice(0, 4)
 S_OBS = slice(4, 8)
 S_THETA = slice(8, 16)
 S_EPS = slice(16, 48)
+S_AUG = slice(48, 52)  # the augmented-error filter
+S_CLOCK = 52  # time since the start of the run (s), advanced once per sample
 NG = 64  # Gamma, 8 x 8 row-major
 
 # Estimated parameters, in kernel order.

@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -131,15 +131,23 @@ class Observer(_Block):
     position_gain: Positive = Field(2.0e4, description="position-row gain, position measurement only (1/s)")
     gain_law: Literal["least_squares", "constant"] = Field(
         "least_squares", description="adaptation gain Gamma: least-squares law (docs/kernel.md) or constant")
-    update: Literal["paper", "filtered"] = Field(
-        "paper", description="update direction: the paper's regressor*innovation, or the filtered regressor")
+    update: Literal["paper", "filtered", "augmented"] = Field(
+        "augmented",
+        description="update direction: the paper's regressor*innovation, the filtered regressor, "
+        "or the filtered regressor on the augmented error")
     gamma0: Union[Positive, dict[THETA_KEYS, Positive]] = Field(
-        1.0e4, description="initial Gamma diagonal, scaled coordinates (one number or per parameter)")
+        default_factory=lambda: {"omega": 1.0, "kxx_m": 1e-6, "kyy_m": 1e-6, "kxy_m": 1e-6,
+                                 "dxx_m": 1e-6, "dyy_m": 1e-6, "dxy_m": 1e-6, "inv_m": 1e-6},
+        description="initial Gamma diagonal, scaled coordinates (one number or per parameter)")
     process_noise: dict[THETA_KEYS, NonNegative] = Field(
-        default_factory=lambda: {"omega": 1.0e6},
-        description="diagonal added to Gamma per second (scaled units), keeps it alive for moving parameters")
-    ls_weight: Positive = Field(1.0, description="least-squares weight W as a multiple of diag(l31, l42)")
-    omega_scale: Positive = Field(1000.0, description="scale of the rate in the scaled coordinates (rad/s)")
+        default_factory=lambda: {"omega": 1.0e4, "kxx_m": 1e-3, "kyy_m": 1e-3, "kxy_m": 1e-3,
+                                 "dxx_m": 1e-3, "dyy_m": 1e-3, "dxy_m": 1e-3, "inv_m": 1e-3},
+        description="diagonal added to Gamma per second (scaled units): a random walk per estimate")
+    process_noise_decay_s: NonNegative = Field(
+        0.1, description="time constant of the fading of the process noise on all but omega (s); 0: constant")
+    assumed_sigma: Optional[Positive] = Field(
+        None, description="noise std the least-squares weight assumes (m/s); default noise.sigma")
+    omega_scale: Positive = Field(1.0, description="scale of the rate in the scaled coordinates (rad/s)")
     adapt: list[THETA_KEYS] = Field(
         default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],
         description="which estimates adapt; the others stay at their initial value")

@@ -63,9 +63,18 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     p[L.P_S:L.P_S + 8] = scale
     p[L.P_MASK:L.P_MASK + 8] = [1.0 if name in ob.adapt else 0.0 for name in L.THETA_NAMES]
     p[L.P_Q:L.P_Q + 8] = [ob.process_noise.get(name, 0.0) for name in L.THETA_NAMES]
-    p[L.P_WX], p[L.P_WY] = ob.ls_weight * ob.l31, ob.ls_weight * ob.l42
+    if ob.update == "paper" and not position:
+        # With the paper's direction psi*e, d(Gamma^-1)/dt = Z^T diag(l31, l42) Z keeps the
+        # Lyapunov function decreasing (docs/kernel.md).
+        p[L.P_WX], p[L.P_WY] = ob.l31, ob.l42
+    else:
+        # With the filtered direction Gamma is a Kalman covariance: W = 1/(sigma^2 dt).
+        sigma = ob.assumed_sigma or max(scenario.noise.sigma, 1e-12)
+        p[L.P_WX] = p[L.P_WY] = 1.0 / (sigma * sigma / sim.sample_rate)
     p[L.P_GAIN_LS] = float(ob.gain_law == "least_squares")
-    p[L.P_FILTERED] = float(ob.update == "filtered" or position)
+    p[L.P_FILTERED] = float(ob.update != "paper" or position)
+    p[L.P_AUG] = float(ob.update == "augmented")
+    p[L.P_QDECAY] = ob.process_noise_decay_s
     p[L.P_DT] = 1.0 / sim.sample_rate
     p[L.P_SUB] = float(sim.substeps)
     p[L.P_RUNAWAY] = sim.runaway_m
