@@ -73,7 +73,7 @@ PAPER_CAPTIONS = {
 # Columns of a sweep summary that are neither overrides nor metrics.
 BOOKKEEPING = {"run", "run_id", "id", "index", "file", "path", "output", "point", "grid_point",
                "point_id", "steps", "kernel_seconds", "wall_seconds", "lag_s", "diverged_at_s",
-               "error", "message", "converged", "status", "seed"}
+               "error", "message", "converged", "status", "seed", "task_seconds", "resumed"}
 # Metrics shown per sweep figure, in order; anything else numeric goes to "other".
 SWEEP_FAMILIES: dict[str, tuple[str, tuple[str, ...]]] = {
     "angle": ("Angle and rate", ("angle_error_std_deg", "rate_integration_error_max_deg",
@@ -511,6 +511,10 @@ class SweepTable:
             ok &= self.values("converged") == 1
         return ok
 
+    def finished(self) -> np.ndarray:
+        """Per run: the simulation ran to the end or diverged (not a setup error)."""
+        return np.array([r.get("status", "").strip() in ("ok", "diverged") for r in self.rows])
+
     def ok(self) -> np.ndarray:
         """Per run: status ok."""
         return np.array([r.get("status", "").strip() == "ok" for r in self.rows])
@@ -569,10 +573,10 @@ def read_summary(path: str | Path) -> SweepTable:
     """Parse a sweep summary CSV.
 
     Override columns are the dotted keys whose first part is a scenario block (``noise.sigma``,
-    ``observer.initial_error``). Of those, a column is a grid key when it takes at least two
-    values and repeats them (a Monte Carlo draw, e.g. ``plant.kxx`` under ``random:``, differs
-    on every run); when every run is its own point (one seed per grid point), every varying
-    override column is a grid key. Metrics are the other columns with numbers in them.
+    ``observer.initial_error``). Of those that vary, a column is a grid key when it is constant
+    within each grid point (the ``point`` column of ``gyro sweep``); a Monte Carlo draw (e.g.
+    ``plant.kxx`` under ``random:``) is not. Without a ``point`` column, a grid key is one
+    that repeats its values. Metrics are the other columns with numbers in them.
 
     Parameters
     ----------
@@ -597,13 +601,19 @@ def read_summary(path: str | Path) -> SweepTable:
         raise ScenarioError(f"{path}: the sweep summary has no runs")
     blocks = set(Scenario.model_fields) - {"seed"}
     overrides = [c for c in header if "." in c and c.split(".")[0] in blocks]
-    n = len(rows)
-    varying = {c: len({r.get(c, "") for r in rows}) for c in overrides}
-    repeating = [c for c in overrides if 1 < varying[c] < n]
-    if repeating:
-        keys = repeating
+    varying = [c for c in overrides if len({r.get(c, "") for r in rows}) > 1]
+    if "point" in header:
+        # gyro sweep numbers its grid points: a grid key is constant within each point, a
+        # Monte Carlo draw is not.
+        by_point: dict[str, set[tuple[str, ...]]] = {}
+        for r in rows:
+            by_point.setdefault(r.get("point", ""), set()).add(tuple(r.get(c, "") for c in varying))
+        keys = [c for j, c in enumerate(varying)
+                if all(len({tup[j] for tup in tups}) == 1 for tups in by_point.values())]
     else:
-        keys = [c for c in overrides if varying[c] > 1]
+        n = len(rows)
+        repeating = [c for c in varying if len({r.get(c, "") for r in rows}) < n]
+        keys = repeating or varying
     metrics = []
     for c in header:
         if c in overrides or c in BOOKKEEPING:
@@ -637,7 +647,8 @@ def _pct(v: np.ndarray, q: float) -> float:
 def aggregates(table: SweepTable) -> list[dict[str, Any]]:
     """Per grid point: runs, ok, success rate, and median/mean/std/p5/p95 of each metric.
 
-    Statistics are over the runs with status ok (a diverged run's metrics are undefined).
+    As ``gyro sweep`` defines them: statistics over the runs with status ok (std with
+    ddof 1), success rate = runs ok and converged over runs that finished (ok or diverged).
 
     Parameters
     ----------
@@ -659,13 +670,14 @@ def aggregates(table: SweepTable) -> list[dict[str, Any]]:
         row["runs"] = int(sel.sum())
         row["ok"] = int((sel & ok).sum())
         row["success"] = int((sel & succ).sum())
-        row["success_rate"] = row["success"] / row["runs"] if row["runs"] else math.nan
+        finished = int((sel & table.finished()).sum())
+        row["success_rate"] = row["success"] / finished if finished else math.nan
         for m, v in cols.items():
             x = v[sel & ok]
             x = x[np.isfinite(x)]
             row[f"{m}.median"] = float(np.median(x)) if x.size else math.nan
             row[f"{m}.mean"] = float(x.mean()) if x.size else math.nan
-            row[f"{m}.std"] = float(x.std()) if x.size else math.nan
+            row[f"{m}.std"] = float(x.std(ddof=1)) if x.size > 1 else math.nan
             row[f"{m}.p5"] = _pct(x, 5)
             row[f"{m}.p95"] = _pct(x, 95)
         out.append(row)
@@ -700,7 +712,7 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
         figs.append(("sweep_dist_other", fig_sweep_distribution(groups, table.keys, other, "Other metrics",
                                                                 reference)))
 
-    succ = table.success()
+    succ, done = table.success(), table.finished()
     if len(table.keys) == 2:
         k0, k1 = table.keys
         v0 = sorted({p[k0] for p in points}, key=_sort_key)
@@ -712,8 +724,8 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
         for i, b in enumerate(v1):
             for j, a in enumerate(v0):
                 sel = table.members({k0: a, k1: b})
-                if sel.any():
-                    rate[i, j] = succ[sel].mean()
+                if (sel & done).any():
+                    rate[i, j] = succ[sel].sum() / (sel & done).sum()
                 for m, z in stats.items():
                     x = cols[m][sel & ok]
                     x = x[np.isfinite(x)]
@@ -741,7 +753,7 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
             for v in values:
                 sel = table.members({key: v, **fixed})
                 k_s.append(int(succ[sel].sum()))
-                n_s.append(int(sel.sum()))
+                n_s.append(int((sel & done).sum()))
             curves.append((label, np.array(xs), np.array(k_s), np.array(n_s)))
         figs.append((f"sweep_success_{_safe(key)}",
                      fig_sweep_success(key, curves, None if numeric else list(values))))

@@ -51,18 +51,24 @@ import uuid
 import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal
 
 import h5py
 import numpy as np
-from pydantic import (BaseModel, ConfigDict, Field, ValidationError, field_validator,
-                      model_validator)
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from . import __version__
-from .config import (RateTable, Scenario, ScenarioError, apply_overrides, build_scenario,
-                     read_yaml, scenario_yaml)
+from .config import (
+    RateTable,
+    Scenario,
+    ScenarioError,
+    apply_overrides,
+    build_scenario,
+    read_yaml,
+    scenario_yaml,
+)
 from .metrics import flatten
 
 MANIFEST, RUNS_DIR = "sweep.json", "runs"
@@ -87,13 +93,13 @@ class NormalDraw(_Strict):
     """``value = center + std z`` or ``center (1 + rel_std z)``, ``z ~ N(0, 1)``."""
 
     dist: Literal["normal"]
-    std: Optional[Annotated[float, Field(ge=0)]] = Field(None, description="absolute std")
-    rel_std: Optional[Annotated[float, Field(ge=0)]] = Field(
+    std: Annotated[float, Field(ge=0)] | None = Field(None, description="absolute std")
+    rel_std: Annotated[float, Field(ge=0)] | None = Field(
         None, description="std relative to the center")
-    mean: Optional[float] = Field(None, description="center; default the scenario's value")
+    mean: float | None = Field(None, description="center; default the scenario's value")
 
     @model_validator(mode="after")
-    def _one_spread(self) -> "NormalDraw":
+    def _one_spread(self) -> NormalDraw:
         if (self.std is None) == (self.rel_std is None):
             raise ValueError("give exactly one of std and rel_std")
         return self
@@ -109,13 +115,13 @@ class UniformDraw(_Strict):
     """``value = low + (high - low) u`` or ``nominal (1 + rel_range (2u - 1))``, ``u ~ U(0, 1)``."""
 
     dist: Literal["uniform"]
-    low: Optional[float] = Field(None, description="lower bound")
-    high: Optional[float] = Field(None, description="upper bound")
-    rel_range: Optional[Annotated[float, Field(ge=0)]] = Field(
+    low: float | None = Field(None, description="lower bound")
+    high: float | None = Field(None, description="upper bound")
+    rel_range: Annotated[float, Field(ge=0)] | None = Field(
         None, description="half-width relative to the scenario's value")
 
     @model_validator(mode="after")
-    def _one_range(self) -> "UniformDraw":
+    def _one_range(self) -> UniformDraw:
         bounds = self.low is not None and self.high is not None
         if bounds == (self.rel_range is not None) or (self.low is None) != (self.high is None):
             raise ValueError("give low and high, or rel_range")
@@ -131,13 +137,13 @@ class UniformDraw(_Strict):
         return self.low + (self.high - self.low) * u
 
 
-Draw = Annotated[Union[NormalDraw, UniformDraw], Field(discriminator="dist")]
+Draw = Annotated[NormalDraw | UniformDraw, Field(discriminator="dist")]
 
 
 class SweepSpec(_Strict):
     """A sweep file, validated (unknown keys are errors that name their path)."""
 
-    name: Optional[str] = Field(None, description="a short name; default the file's stem")
+    name: str | None = Field(None, description="a short name; default the file's stem")
     description: str = Field("", description="free text")
     base: str = Field(description="the base scenario, relative to the sweep file")
     set_: dict[str, Any] = Field(default_factory=dict, alias="set",
@@ -145,7 +151,7 @@ class SweepSpec(_Strict):
     grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = Field(
         default_factory=dict, description="values of each dotted key; the cartesian product")
     seeds: Any = Field(None, description="a count, a list of seeds, or none: the base's seed")
-    seed: Optional[Annotated[int, Field(ge=0)]] = Field(
+    seed: Annotated[int, Field(ge=0)] | None = Field(
         None, description="root seed of a count of seeds (default 0)")
     random: dict[str, Draw] = Field(default_factory=dict, description="draws per run")
 
@@ -154,8 +160,8 @@ class SweepSpec(_Strict):
     def _seeds(cls, value: Any) -> Any:
         if value is None:
             return None
-        if isinstance(value, bool):
-            raise ValueError("a positive count or a list of distinct non-negative integers")
+        if isinstance(value, bool):  # pydantic reports ValueError, not TypeError
+            raise ValueError("a positive count or a list of distinct non-negative integers")  # noqa: TRY004
         if isinstance(value, int):
             if value < 1:
                 raise ValueError(f"a count must be at least 1, got {value}")
@@ -171,7 +177,7 @@ class SweepSpec(_Strict):
         raise ValueError("a positive count or a list of distinct non-negative integers")
 
     @model_validator(mode="after")
-    def _keys(self) -> "SweepSpec":
+    def _keys(self) -> SweepSpec:
         for section, keys in (("set", self.set_), ("grid", self.grid), ("random", self.random)):
             for key in keys:
                 if not _DOTTED.match(key):
@@ -713,7 +719,7 @@ def manifest(sweep: Sweep) -> dict:
     return {
         "name": sweep.name, "sweep": str(sweep.path.resolve()), "base": str(sweep.base.resolve()),
         "gyrocli_version": __version__,
-        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "spec": sweep.spec.model_dump(mode="json", by_alias=True, exclude_none=True),
         "seeds": sweep.seeds, "points": sweep.points,
         "runs": [{"run": r.index, "point": r.point, "seed": r.seed, "overrides": r.overrides,

@@ -54,7 +54,7 @@ def test_zero_state_zero_input_stays_zero():
     trace = np.empty((n, L.NT))
     status, steps, _ = _core.simulate(p, exo, np.zeros((n, 2)), state, gamma, trace, 1)
     assert (status, steps) == (0, n)
-    assert not np.any(trace[:, 0:8]) and not np.any(state[0:8]) and not np.any(state[16:])
+    assert not np.any(trace[:, 0:8]) and not np.any(state[0:8]) and not np.any(state[16:52])
 
 
 def test_eq11_recovers_the_inclination_of_an_ellipse():

@@ -1,0 +1,44 @@
+"""The paper's case, full length: the figures issue 2 asks the Lyapunov observer to reach.
+
+These are measured on one noise seed (the scenario's); the distribution over seeds is the
+Monte Carlo sweep's job (configs/sweep_paper_mc.yaml), reported in the README.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from gyrocli.config import load_scenario
+from gyrocli.simulate import run
+
+from conftest import PAPER
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return run(load_scenario(PAPER)[0]).metrics
+
+
+def test_parameters_converge_within_0_2_s(paper):
+    assert paper["status"] == "ok" and paper["converged"]
+    assert paper["convergence_time_s"] <= 0.2
+
+
+@pytest.mark.parametrize("name", ["m", "kxx", "kyy"])
+def test_mass_and_stiffness_within_1e_3(paper, name):
+    assert paper["param_rel_error"][name] <= 1e-3
+
+
+def test_angle_error_at_or_below_the_papers(paper):
+    assert paper["angle_error_std_deg"] <= 0.23
+
+
+def test_integrating_the_rate_is_visibly_worse(paper):
+    # The paper: the integrated-rate angle drifts to 1.5 deg within 1 s, against 0.23 deg std.
+    # Our rate estimate is much less noisy than the paper's, so the drift is smaller, but it
+    # is still a drift: worse than the direct angle's worst error.
+    assert paper["rate_integration_error_max_deg"] > paper["angle_error_max_deg"]
+
+
+def test_lag_is_the_filters_group_delay(paper):
+    assert paper["lag_s"] == pytest.approx(3.236 / (2 * 3.141592653589793 * 200.0), rel=1e-3)
