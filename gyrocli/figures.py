@@ -264,8 +264,9 @@ def fig_states(d: RunData) -> Figure:
         err = (d.traces[est] - d.traces[true]) * es
         std = d.metrics.get("state_error_std", {}).get(std_key[true])
         ref = d.reference.get(f"state_error_std.{std_key[true]}")
-        shade(a_err, sw, label=f"std {sw[0]:g}-{sw[1]:g} s: {fmt(std)} {eu} (paper {fmt(ref)})")
-        trace(a_err, t[err_span], err[err_span], color=ERR_COLOR, label="estimated - true")
+        shade(a_err, (sw[0] * 1e3, sw[1] * 1e3),
+              label=f"std {sw[0]:g}-{sw[1]:g} s: {fmt(std)} {eu} (paper {fmt(ref)})")
+        trace(a_err, t[err_span] * 1e3, err[err_span], color=ERR_COLOR, label="estimated - true")
         lim = robust_limits(err[settled])
         if lim:
             a_err.set_ylim(*lim)
@@ -277,7 +278,7 @@ def fig_states(d: RunData) -> Figure:
     axes[0, 0].set_title("whole run: true and estimated")
     axes[0, 1].set_title("zoom on the first 1 ms (estimates start from zero position)")
     axes[0, 2].set_title("estimation error (y range: central 99.9 % after 1 ms)")
-    for c, xl in enumerate(("time (s)", "time (ms)", "time (s)")):
+    for c, xl in enumerate(("time (s)", "time (ms)", "time (ms)")):
         axes[-1, c].set_xlabel(xl)
     fig.suptitle("Fig. 6 - proof-mass positions and velocities: true, estimated, error")
     note(fig, ENVELOPE_NOTE)
@@ -307,17 +308,19 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     ours_conv = d.metrics.get("convergence_time_s")
     pw = d.windows["param"]
 
-    def guides(ax):
-        shade(ax, pw)
+    def guides(ax, labels: bool = False):
+        shade(ax, pw, label=f"parameter-error window {pw[0]:g}-{pw[1]:g} s" if labels else None)
         if paper_conv is not None:
-            ax.axvline(paper_conv, color="k", ls="--", lw=0.9, label=f"paper: converged by {paper_conv:g} s")
+            ax.axvline(paper_conv, color="k", ls="--", lw=0.9,
+                       label=f"paper: converged by {paper_conv:g} s" if labels else None)
         if ours_conv is not None:
-            ax.axvline(ours_conv, color=ALT_COLOR, ls=":", lw=1.2, label=f"ours: converged at {ours_conv:.3g} s")
+            ax.axvline(ours_conv, color=ALT_COLOR, ls=":", lw=1.2,
+                       label=f"ours: converged at {ours_conv:.3g} s" if labels else None)
         mark_events(ax, d.events)
 
     ax = axes[0]
     om_hat = np.degrees(d.traces["omega_hat"])
-    guides(ax)
+    guides(ax, labels=True)
     trace(ax, t, om_hat, color=EST_COLOR, label=r"$\hat\Omega$")
     lp = _omega_lowpassed(d, om_hat)
     if lp is not None:
@@ -347,6 +350,7 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
         ax.set_title(f"{label}: rms rel. error of {p} = {fmt(rel.get(p))} "
                      f"(paper {fmt(d.reference.get(f'param_rel_error.{p}'))})", fontsize=9)
         ax.set_ylabel(f"{label} estimate / true")
+        ax.ticklabel_format(axis="y", useOffset=False)
         ax.legend(fontsize=7, loc="best")
 
     ax = axes[8]
@@ -367,7 +371,7 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     ax.set_yscale("log")
     ax.set_ylabel(r"max $|\hat p/p - 1|$ per column")
     ax.set_title("physical parameters (* judged for convergence)", fontsize=9)
-    ax.legend(fontsize=6.5, ncol=2, loc="lower left")
+    ax.legend(fontsize=6.5, ncol=2, loc="upper right")
     for ax in axes:
         ax.grid(True, lw=0.3)
         ax.set_xlim(0, d.duration)
@@ -477,6 +481,17 @@ def fig_spectrum(d: RunData) -> Figure:
         ax.set_ylabel("amplitude (deg)")
         ax.grid(True, lw=0.3, which="both")
         ax.legend(fontsize=8, loc="upper right")
+        # The angle itself lives below the corner: a linear-frequency zoom on it.
+        ins = ax.inset_axes((0.33, 0.08, 0.22, 0.42))
+        low = f <= 2.0 * d.lpf_cutoff_hz
+        ins.plot(f[low], amp[low], color=color, lw=0.8)
+        ins.axvline(d.lpf_cutoff_hz, color="0.4", lw=0.6, ls=":")
+        ins.set_yscale("log")
+        ins.set_xlim(0, 2.0 * d.lpf_cutoff_hz)
+        ins.set_xlabel("Hz", fontsize=7, labelpad=1)
+        ins.tick_params(labelsize=6.5)
+        ins.set_title(f"0-{2.0 * d.lpf_cutoff_hz:g} Hz", fontsize=7, pad=2)
+        ins.grid(True, lw=0.3)
     a_before.set_title(f"before the low-pass ({t0:g}-{t1:g} s, Hann window, "
                        f"{1.0 / max(t1 - t0, 1e-12):.2g} Hz resolution)", fontsize=9)
     a_after.set_title("after the low-pass" + (f" - {'; '.join(notes)}" if notes else ""), fontsize=9)

@@ -24,6 +24,8 @@ def half_step_times(scenario: Scenario, k0: int, n: int) -> np.ndarray:
 def rate(scenario: Scenario, t: np.ndarray) -> np.ndarray:
     """True angular rate Omega(t) (rad/s)."""
     r = scenario.rate
+    if r.start_s > 0 and (t.size == 0 or t[-1] < r.start_s):
+        return np.zeros_like(t)  # a chunk wholly before the rate starts costs nothing
     on = t >= r.start_s if r.start_s > 0 else np.ones_like(t, dtype=bool)
     ts = t - r.start_s
     if isinstance(r, (RatePaper, RateSine)):
@@ -61,17 +63,27 @@ def load_rate_table(path: str) -> tuple[np.ndarray, np.ndarray]:
 
 def excitation(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """beta_x(t), beta_y(t) (N)."""
-    out = []
-    for tone in (scenario.excitation.x, scenario.excitation.y):
-        out.append(tone.amplitude_n * np.sin(2 * np.pi * tone.frequency_hz * t + np.deg2rad(tone.phase_deg)))
-    return out[0], out[1]
+    x, y = scenario.excitation.x, scenario.excitation.y
+    bx = _tone(x.amplitude_n, x.frequency_hz, x.phase_deg, t)
+    # The paper drives both axes with the same tone: compute it once.
+    by = bx if (x.amplitude_n, x.frequency_hz, x.phase_deg) == (y.amplitude_n, y.frequency_hz, y.phase_deg) \
+        else _tone(y.amplitude_n, y.frequency_hz, y.phase_deg, t)
+    return bx, by
+
+
+def _tone(amplitude: float, frequency: float, phase_deg: float, t: np.ndarray) -> np.ndarray:
+    if amplitude == 0.0:
+        return np.zeros_like(t)
+    return amplitude * np.sin(2 * np.pi * frequency * t + np.deg2rad(phase_deg))
 
 
 def exogenous(scenario: Scenario, k0: int, n: int) -> np.ndarray:
     """The kernel's ``exo`` array for samples k0 .. k0+n: columns Omega, beta_x, beta_y."""
     t = half_step_times(scenario, k0, n)
-    bx, by = excitation(scenario, t)
-    return np.ascontiguousarray(np.stack([rate(scenario, t), bx, by], axis=1))
+    exo = np.empty((t.size, 3))
+    exo[:, 0] = rate(scenario, t)
+    exo[:, 1], exo[:, 2] = excitation(scenario, t)
+    return exo
 
 
 def noise_stream(seed: int | np.random.SeedSequence) -> np.random.Generator:

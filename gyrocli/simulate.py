@@ -173,6 +173,7 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     tol = sc.metrics.convergence_tol
     keep_phi = n_total <= ZERO_PHASE_MAX_SAMPLES
     phi_all: list[np.ndarray] = []
+    truth_all: list[np.ndarray] = []
 
     dec = sc.output.decimate if sc.output.traces else 0
     kept: dict[str, list[np.ndarray]] = {}
@@ -196,8 +197,6 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
 
         # Angles: eq. 11 on the estimates, unwrapped, low-passed; the rotation is -LPF(phi).
         phi = unwrap(orbit_angle(trace[:, 4], trace[:, 5], trace[:, 6], trace[:, 7], w0))
-        if keep_phi:
-            phi_all.append(phi)
         measured = -lpf(phi)
         # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
         om = exo[:, 0]
@@ -205,6 +204,9 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1)
         truth = truth_angle + np.concatenate([[0.0], np.cumsum(per_sample[:-1])])
         truth_angle = truth[-1] + per_sample[-1] if done else truth_angle
+        if keep_phi:
+            phi_all.append(phi)
+            truth_all.append(truth)
         omega_hat = trace[:, 8]
         rate_int = rate_angle + np.concatenate([[0.0], np.cumsum(omega_hat[:-1]) * dt])
         rate_angle = rate_int[-1] + omega_hat[-1] * dt if done else rate_angle
@@ -256,7 +258,7 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         full = np.concatenate(phi_all)
         tt = np.arange(full.size) * dt
         ref = WindowStats(*sc.metrics.angle_window)
-        truth_full = np.degrees(_true_angle_full(sc, full.size))
+        truth_full = np.degrees(np.concatenate(truth_all))
         ref.add(tt, np.degrees(-zero_phase(sos, full)) - truth_full)
         zero_phase_std = ref.std
 
@@ -289,16 +291,6 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
                        traces.pop("time", np.zeros(0)), traces, state.copy(), gamma.copy())
     result.metrics["wall_seconds"] = time.perf_counter() - wall0
     return result
-
-
-def _true_angle_full(sc: Scenario, n: int) -> np.ndarray:
-    """True angle at every sample (rad), for the offline zero-phase reference."""
-    exo = exogenous(sc, 0, n)
-    sub, dt = sc.simulation.substeps, 1.0 / sc.simulation.sample_rate
-    om = exo[:, 0]
-    inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) / 6.0 * (dt / sub)
-    per_sample = inc.reshape(n, sub).sum(axis=1)
-    return np.concatenate([[0.0], np.cumsum(per_sample[:-1])])
 
 
 def _keep(store: dict[str, list[np.ndarray]], name: str, value: np.ndarray) -> None:

@@ -5,9 +5,10 @@ independently of ``gyrocli/_core.pyx`` so that the tests can check the compiled 
 against it to round-off. Clarity beats speed here: every equation of the spec has its own
 small helper and the variable names follow the spec.
 
-The 48-entry state is handled as named views (plant, observer, theta, eps) of one flat
-array so that the RK4 combination ``X + h/2 * k1`` etc. is done on the whole vector at once,
-exactly as a classical RK4 on the full state.
+The 53-entry state is handled as named views (plant, observer, theta, eps, xi, clock) of one
+flat array so that the RK4 combination ``X + h/2 * k1`` etc. is done on the whole vector at
+once, exactly as a classical RK4 on the full state. The clock's derivative is 0 inside RK4; it
+is advanced by ``dt`` once per sample, after the sub-steps.
 """
 
 from __future__ import annotations
@@ -40,10 +41,13 @@ lay = _load_layout()
 
 __all__ = [
     "Params",
+    "augmented_error",
+    "augmented_input",
     "controller",
     "filter_outputs",
     "filter_rhs",
     "gamma_update",
+    "process_noise",
     "innovation",
     "measurement",
     "observer_rhs",
@@ -57,6 +61,7 @@ __all__ = [
 ]
 
 NTHETA = 8
+NCHECK = 48  # states the divergence check looks at (docs/kernel.md, "One sample k", step 4)
 
 
 @dataclass(frozen=True)
@@ -81,6 +86,10 @@ class Params:
         ``[WX, WY]`` least-squares weights.
     gain_ls, filtered : bool
         Gain-law and update-direction switches.
+    aug : bool
+        True to adapt on the augmented error, False on the innovation itself.
+    qdecay : float
+        Time constant (s) of the fading of ``Q_1 .. Q_7``; 0 for no fading.
     dt : float
         Sample period.
     sub : int
@@ -106,6 +115,8 @@ class Params:
     w: np.ndarray
     gain_ls: bool
     filtered: bool
+    aug: bool
+    qdecay: float
     dt: float
     sub: int
     runaway: float
@@ -143,6 +154,8 @@ class Params:
             w=np.array([p[lay.P_WX], p[lay.P_WY]]),
             gain_ls=bool(p[lay.P_GAIN_LS] != 0.0),
             filtered=bool(p[lay.P_FILTERED] != 0.0),
+            aug=bool(p[lay.P_AUG] != 0.0),
+            qdecay=float(p[lay.P_QDECAY]),
             dt=float(p[lay.P_DT]),
             # Stored as a float in ``p``; round rather than truncate so 2.0 - 1 ulp is 2.
             sub=round(float(p[lay.P_SUB])),
@@ -330,23 +343,26 @@ def filter_outputs(eps: np.ndarray, meas_pos: bool) -> np.ndarray:
 def filter_rhs(
     eps: np.ndarray, th: np.ndarray, psi: np.ndarray, par: Params
 ) -> np.ndarray:
-    """Time derivative of the regressor filters (copies of the observer error dynamics).
+    """Time derivative of filters that copy the observer's error dynamics.
+
+    Used for the eight regressor filters (``eps``, driven by ``psi``) and for the
+    augmented-error filter (``xi``, one row, driven by ``[fx, fy]``).
 
     Parameters
     ----------
     eps : numpy.ndarray
-        Shape (8, 4), row j is ``[epx_j, epy_j, evx_j, evy_j]``.
+        Shape (n, 4), row j is ``[epx_j, epy_j, evx_j, evy_j]``.
     th : numpy.ndarray
         Parameter estimates.
     psi : numpy.ndarray
-        Shape (2, 8), from :func:`regressors`.
+        Shape (2, n), the inputs: row 0 drives the ``evx`` rows, row 1 the ``evy`` rows.
     par : Params
         Observer gains and measurement mode.
 
     Returns
     -------
     numpy.ndarray
-        Shape (8, 4), the derivative of ``eps``.
+        Shape (n, 4), the derivative of ``eps``.
     """
     z = filter_outputs(eps, par.meas_pos)
     outx, outy = z[0], z[1]
@@ -361,6 +377,55 @@ def filter_rhs(
     return d
 
 
+def augmented_input(psi: np.ndarray, th: np.ndarray, par: Params) -> np.ndarray:
+    """Input ``[fx, fy] = psi^T q_hat`` of the augmented-error filter, ``q_hat_j = th_j / s_j``.
+
+    Parameters
+    ----------
+    psi : numpy.ndarray
+        Shape (2, 8), scaled and masked regressors.
+    th : numpy.ndarray
+        Parameter estimates.
+    par : Params
+        Supplies the scales.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``[fx, fy]``.
+    """
+    q_hat = th / par.s
+    return np.array([np.sum(psi[0] * q_hat), np.sum(psi[1] * q_hat)])
+
+
+def augmented_error(
+    e: np.ndarray, xi_out: np.ndarray, z: np.ndarray, th: np.ndarray, par: Params
+) -> np.ndarray:
+    """Augmented error ``e + xi_out - Z q_hat`` (the swapping lemma).
+
+    Parameters
+    ----------
+    e : numpy.ndarray
+        Raw innovation ``[ex, ey]``.
+    xi_out : numpy.ndarray
+        ``[xi_outx, xi_outy]``, output of the augmented-error filter.
+    z : numpy.ndarray
+        Shape (2, 8), outputs of the regressor filters.
+    th : numpy.ndarray
+        Parameter estimates.
+    par : Params
+        Supplies the scales.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``[ex, ey]`` as the update direction sees them.
+    """
+    q_hat = th / par.s
+    return np.array([e[0] + xi_out[0] - np.sum(z[0] * q_hat),
+                     e[1] + xi_out[1] - np.sum(z[1] * q_hat)])
+
+
 def update_direction(psi: np.ndarray, z: np.ndarray, e: np.ndarray, par: Params) -> np.ndarray:
     """Vector r that Gamma multiplies in the parameter update.
 
@@ -371,7 +436,7 @@ def update_direction(psi: np.ndarray, z: np.ndarray, e: np.ndarray, par: Params)
     z : numpy.ndarray
         Shape (2, 8), filter outputs.
     e : numpy.ndarray
-        Innovation ``[ex, ey]``.
+        Innovation ``[ex, ey]``, augmented if ``P_AUG`` is set.
     par : Params
         Selects the paper's direction or the filtered one.
 
@@ -398,7 +463,7 @@ def rhs(
     Parameters
     ----------
     state : numpy.ndarray
-        The 48-entry state X.
+        The 53-entry state X.
     omega : float
         True angular rate.
     beta : numpy.ndarray
@@ -413,22 +478,29 @@ def rhs(
     Returns
     -------
     numpy.ndarray
-        dX/dt, length 48.
+        dX/dt, length 53 (the clock's entry is 0).
     """
     plant, obs, th = state[lay.S_PLANT], state[lay.S_OBS], state[lay.S_THETA]
     eps = state[lay.S_EPS].reshape(NTHETA, 4)
+    xi = state[lay.S_AUG].reshape(1, 4)
 
     u = controller(th, obs, par.w0sq, beta[0], beta[1])
     e = innovation(plant, obs, noise, par.meas_pos)
     psi = regressors(obs, u, par)
     z = filter_outputs(eps, par.meas_pos)
-    r = update_direction(psi, z, e, par)
+    f_aug = augmented_input(psi, th, par)
+    xi_out = filter_outputs(xi, par.meas_pos)[:, 0]
+    # The observer sees the raw innovation; only the update direction the augmented one.
+    e_upd = augmented_error(e, xi_out, z, th, par) if par.aug else e
+    r = update_direction(psi, z, e_upd, par)
 
     d = np.empty(lay.NS)
     d[lay.S_PLANT] = plant_rhs(plant, u, omega, par)
     d[lay.S_OBS] = observer_rhs(obs, th, u, e, par)
     d[lay.S_THETA] = par.s * par.mask * (gamma @ r)
     d[lay.S_EPS] = filter_rhs(eps, th, psi, par).ravel()
+    d[lay.S_AUG] = filter_rhs(xi, th, f_aug.reshape(2, 1), par).ravel()
+    d[lay.S_CLOCK] = 0.0
     return d
 
 
@@ -445,7 +517,7 @@ def rk4_substep(
     Parameters
     ----------
     state : numpy.ndarray
-        The 48-entry state at the start of the sub-step.
+        The 53-entry state at the start of the sub-step.
     exo3 : numpy.ndarray
         Shape (3, 3): the exo rows at the start, middle and end of the sub-step.
     noise : numpy.ndarray
@@ -472,7 +544,28 @@ def rk4_substep(
     return state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def gamma_update(gamma: np.ndarray, z: np.ndarray, par: Params) -> np.ndarray:
+def process_noise(clock: float, par: Params) -> np.ndarray:
+    """Diagonal ``Q_0, fade*Q_1, ..., fade*Q_7`` added to Gamma per second at time ``clock``.
+
+    Parameters
+    ----------
+    clock : float
+        The state's clock at the start of the sample (s).
+    par : Params
+        Process noise and its fading time constant.
+
+    Returns
+    -------
+    numpy.ndarray
+        Length 8.
+    """
+    fade = math.exp(-clock / par.qdecay) if par.qdecay > 0.0 else 1.0
+    q = par.q.copy()
+    q[1:] *= fade
+    return q
+
+
+def gamma_update(gamma: np.ndarray, z: np.ndarray, clock: float, par: Params) -> np.ndarray:
     """Least-squares (Kalman form) update of Gamma over one sample.
 
     Parameters
@@ -481,6 +574,8 @@ def gamma_update(gamma: np.ndarray, z: np.ndarray, par: Params) -> np.ndarray:
         Shape (8, 8), symmetric.
     z : numpy.ndarray
         Shape (2, 8), filter outputs at the start of the sample.
+    clock : float
+        The state's clock at the start of the sample; sets the fading of the process noise.
     par : Params
         Weights, process noise and sample period.
 
@@ -491,7 +586,7 @@ def gamma_update(gamma: np.ndarray, z: np.ndarray, par: Params) -> np.ndarray:
     """
     g = gamma @ z.T                                   # 8 x 2
     m = np.diag(1.0 / (par.w * par.dt)) + z @ gamma @ z.T   # 2 x 2
-    new = gamma - g @ np.linalg.inv(m) @ g.T + par.dt * np.diag(par.q)
+    new = gamma - g @ np.linalg.inv(m) @ g.T + par.dt * np.diag(process_noise(clock, par))
     # Keep the upper triangle and mirror it, as the spec does, so Gamma is exactly symmetric
     # however the products above were rounded.
     upper = np.triu(new)
@@ -504,7 +599,7 @@ def trace_row(state: np.ndarray, exo_row: np.ndarray, noise: np.ndarray, par: Pa
     Parameters
     ----------
     state : numpy.ndarray
-        The 48-entry state at the start of the sample.
+        The 53-entry state at the start of the sample.
     exo_row : numpy.ndarray
         Exo row ``2*k*sub`` (the start of the sample).
     noise : numpy.ndarray
@@ -524,12 +619,13 @@ def trace_row(state: np.ndarray, exo_row: np.ndarray, noise: np.ndarray, par: Pa
 
 
 def _diverged(state: np.ndarray, gamma: np.ndarray, par: Params) -> int:
-    """Status after a sample (step 3 of the spec).
+    """Status after a sample (step 4 of the spec).
 
     Non-finite is tested first: a NaN position compares False against the runaway limit, so
-    the order matters only for which code a NaN run reports.
+    the order matters only for which code a NaN run reports. The spec names "the 48 states"
+    (0-47); xi and the clock (48-52) are not part of the check.
     """
-    if not (np.all(np.isfinite(state)) and np.all(np.isfinite(np.diag(gamma)))):
+    if not (np.all(np.isfinite(state[:NCHECK])) and np.all(np.isfinite(np.diag(gamma)))):
         return lay.STATUS_NONFINITE
     positions = np.abs(np.array([state[0], state[1], state[4], state[5]]))
     if np.any(positions > par.runaway):
@@ -556,7 +652,7 @@ def reference_simulate(
     noise : numpy.ndarray
         Shape (n, 2): measurement noise per sample.
     state : numpy.ndarray
-        Shape (48,); updated in place.
+        Shape (53,); updated in place.
     gamma : numpy.ndarray
         Shape (64,), row-major 8 x 8; updated in place.
     decimate : int, optional
@@ -576,7 +672,7 @@ def reference_simulate(
     noise = np.asarray(noise, dtype=np.float64)
     n = noise.shape[0]
     if state.shape != (lay.NS,) or gamma.shape != (lay.NG,):
-        raise ValueError("state must have 48 entries and gamma 64")
+        raise ValueError(f"state must have {lay.NS} entries and gamma {lay.NG}")
     if exo.shape != (2 * n * par.sub + 1, 3):
         raise ValueError(f"exo must have shape {(2 * n * par.sub + 1, 3)}, got {exo.shape}")
     if decimate < 1:
@@ -594,10 +690,11 @@ def reference_simulate(
             trace[k // decimate] = trace_row(x, exo[2 * k * par.sub], nk, par)
         if par.gain_ls:
             z0 = filter_outputs(x[lay.S_EPS].reshape(NTHETA, 4), par.meas_pos)
-            g = gamma_update(g, z0, par)
+            g = gamma_update(g, z0, x[lay.S_CLOCK], par)
         for i in range(par.sub):
             row = 2 * (k * par.sub + i)
             x = rk4_substep(x, exo[row:row + 3], nk, g, h, par)
+        x[lay.S_CLOCK] += par.dt  # step 3: once per sample, outside RK4
         status = _diverged(x, g, par)
         if status != lay.STATUS_OK:
             steps_done = k + 1

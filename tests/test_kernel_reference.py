@@ -7,10 +7,17 @@ compared here that closed loop is well conditioned: perturbing the initial state
 moves the traces by ~1e-14 of their scale (1e-12 for the tiny Omega estimate of the position
 case), so ``RTOL = 1e-9`` leaves a wide margin for differences in rounding while still
 catching any real difference in the equations.
+
+Two tunings are run. ``V1`` is the one the first cases were written for (Omega scale 1000
+rad/s, Gamma0 = 1e-3 I, process noise on Omega only, W = 1e4, no augmented error, no fading).
+``DEFAULTS`` is the scenario's current default (Omega scale 1 rad/s, Gamma0 = diag(1, 1e-6 x7),
+Q = [1e4, 1e-3 x7] fading with P_QDECAY = 0.1 s, W = 1/(sigma^2 dt), augmented error): the
+cases with P_AUG = 1 and P_QDECAY > 0 that exercise the xi filter, the clock and the fade.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -40,17 +47,55 @@ OMEGA_AMP, OMEGA_HZ = math.radians(200.0), 10.0
 BETA_AMP, BETA_HZ = 7.27e-6, 500.0
 TRUE_THETA = np.array([0.0, KXX / M, KYY / M, KXY / M, DXX / M, DYY / M, DXY / M, 1.0 / M])
 
-# name -> (gain_ls, filtered, meas_pos)
+NOISE_SD = {0: 20e-6, 1: 1e-9}  # m/s (velocity measurement) or m (position), by meas_pos
+
+
+@dataclasses.dataclass(frozen=True)
+class Tuning:
+    """Adaptation tuning: everything in ``p`` beyond the plant, the observer gains and switches.
+
+    ``w=None`` means the Kalman weight 1/(sigma^2 dt) of the measurement's noise.
+    """
+
+    omega_scale: float
+    gamma0: tuple[float, ...]
+    q: tuple[float, ...]
+    qdecay: float
+    w: float | None
+
+
+V1 = Tuning(1000.0, (1e-3,) * 8, (1e-2,) + (0.0,) * 7, 0.0, 1e4)
+DEFAULTS = Tuning(1.0, (1.0,) + (1e-6,) * 7, (1e4,) + (1e-3,) * 7, 0.1, None)
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """The switches ``P_GAIN_LS``, ``P_FILTERED``, ``P_MEAS_POS``, ``P_AUG`` and a tuning."""
+
+    gain_ls: int
+    filtered: int
+    meas_pos: int
+    aug: int = 0
+    tuning: Tuning = V1
+
+
 CASES = {
-    "ls-paper-direction": (1, 0, 0),
-    "ls-filtered": (1, 1, 0),
-    "paper": (0, 0, 0),
-    "position-ls-filtered": (1, 1, 1),
+    "ls-paper-direction": Case(1, 0, 0),
+    "ls-filtered": Case(1, 1, 0),
+    "paper": Case(0, 0, 0),
+    "position-ls-filtered": Case(1, 1, 1),
+    # The scenario's defaults: the paper's case as `gyro run configs/paper.yaml` sets it up.
+    "augmented": Case(1, 1, 0, 1, DEFAULTS),
+    "augmented-position": Case(1, 1, 1, 1, DEFAULTS),
+    # The augmented error with the paper's direction psi*e and its W = diag(l31, l42).
+    "augmented-paper-direction": Case(1, 0, 0, 1, dataclasses.replace(DEFAULTS, w=1e4)),
+    # Fading without the augmented error, fast enough (2.5 ms) to fade out within the run.
+    "fading-ls-filtered": Case(1, 1, 0, 0, dataclasses.replace(DEFAULTS, qdecay=2.5e-3)),
 }
 
 
 def make_case(
-    n: int, sub: int, gain_ls: int, filtered: int, meas_pos: int, seed: int = SEED
+    n: int, sub: int, case: Case, seed: int = SEED
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Build the paper's inputs for ``n`` samples.
 
@@ -60,8 +105,8 @@ def make_case(
         Number of samples.
     sub : int
         RK4 sub-steps per sample.
-    gain_ls, filtered, meas_pos : int
-        The switches ``P_GAIN_LS``, ``P_FILTERED`` and ``P_MEAS_POS``.
+    case : Case
+        Switches and tuning.
     seed : int, optional
         Seed of the measurement noise.
 
@@ -70,26 +115,28 @@ def make_case(
     p, exo, noise, state, gamma : numpy.ndarray
         Fresh arrays in the kernel's layout.
     """
+    meas_pos, tune = case.meas_pos, case.tuning
     p = np.zeros(lay.NP)
     p[[lay.P_M, lay.P_KXX, lay.P_KYY, lay.P_KXY, lay.P_DXX, lay.P_DYY, lay.P_DXY]] = (
         M, KXX, KYY, KXY, DXX, DYY, DXY)
     p[lay.P_W0SQ] = W0**2
     if meas_pos:
         p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = (2e4, 2e4, 1e8, 1e8)
-        noise_sd = 1e-9  # m
     else:
         p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = (0.0, 0.0, 1e4, 1e4)
-        noise_sd = 20e-6  # m/s
+    noise_sd = NOISE_SD[meas_pos]
     p[lay.P_MEAS_POS] = meas_pos
-    p[lay.P_S:lay.P_S + 8] = np.r_[1000.0, TRUE_THETA[1:]]
+    p[lay.P_S:lay.P_S + 8] = np.r_[tune.omega_scale, TRUE_THETA[1:]]
     p[lay.P_MASK:lay.P_MASK + 8] = 1.0
-    p[lay.P_Q:lay.P_Q + 8] = np.r_[1e-2, np.zeros(7)]
-    p[lay.P_WX] = p[lay.P_WY] = 1e4
-    p[lay.P_GAIN_LS] = gain_ls
-    p[lay.P_FILTERED] = filtered
+    p[lay.P_Q:lay.P_Q + 8] = tune.q
+    p[lay.P_WX] = p[lay.P_WY] = 1.0 / (noise_sd**2 * DT) if tune.w is None else tune.w
+    p[lay.P_GAIN_LS] = case.gain_ls
+    p[lay.P_FILTERED] = case.filtered
     p[lay.P_DT] = DT
     p[lay.P_SUB] = sub
     p[lay.P_RUNAWAY] = 1e-3
+    p[lay.P_AUG] = case.aug
+    p[lay.P_QDECAY] = tune.qdecay
 
     t = np.arange(2 * n * sub + 1) * (DT / sub / 2.0)
     exo = np.empty((t.size, 3))
@@ -102,7 +149,8 @@ def make_case(
     state[0:4] = (1e-6, 0.0, 0.0, 0.3e-6 * W0)
     state[4:8] = (0.0, 0.0, state[2], state[3])
     state[lay.S_THETA] = 1.2 * TRUE_THETA  # Omega's estimate stays 0
-    gamma = (1e-3 * np.eye(8)).ravel()
+    # xi and the clock start at 0, like the eps filters.
+    gamma = np.diag(tune.gamma0).ravel()
     return p, exo, noise, state, gamma
 
 
@@ -126,7 +174,7 @@ def run_reference(p, exo, noise, state, gamma, decimate=1):
 @functools.cache
 def reference_run(name: str, sub: int, n: int = N_STEPS):
     """Reference result of a named case, cached: the reference takes ~0.2 ms a step."""
-    return run_reference(*make_case(n, sub, *CASES[name]))
+    return run_reference(*make_case(n, sub, CASES[name]))
 
 
 # --- comparison helpers ----------------------------------------------------------------------
@@ -167,8 +215,10 @@ def assert_state_close(actual, desired, initial):
     scale[0:8] = _pair_scale(desired[0:8])
     th_init = initial[lay.S_THETA]
     scale[lay.S_THETA] = np.maximum(np.abs(np.nan_to_num(desired[lay.S_THETA])), np.abs(th_init))
-    # eps block j holds (epx, epy, evx, evy): pair the x/y entries of each filter.
+    # eps block j holds (epx, epy, evx, evy): pair the x/y entries of each filter; xi too.
     scale[lay.S_EPS] = _pair_scale(desired[lay.S_EPS])
+    scale[lay.S_AUG] = _pair_scale(desired[lay.S_AUG])
+    scale[lay.S_CLOCK] = abs(desired[lay.S_CLOCK])
     _assert_close(actual, desired, scale, "final state")
 
 
@@ -184,7 +234,7 @@ def assert_gamma_close(actual, desired):
 @pytest.mark.parametrize("sub", [1, 2])
 @pytest.mark.parametrize("name", list(CASES))
 def test_kernel_matches_reference(name, sub):
-    inputs = make_case(N_STEPS, sub, *CASES[name])
+    inputs = make_case(N_STEPS, sub, CASES[name])
     r_status, r_done, r_trace, r_state, r_gamma = reference_run(name, sub)
     assert (r_status, r_done) == (lay.STATUS_OK, N_STEPS), "the case itself should not diverge"
 
@@ -198,7 +248,7 @@ def test_kernel_matches_reference(name, sub):
 
 @pytest.mark.parametrize("name", list(CASES))
 def test_gamma_stays_symmetric_positive_definite(name):
-    _, _, _, _, gamma = run_kernel(*make_case(N_STEPS, 1, *CASES[name]), record=False)
+    _, _, _, _, gamma = run_kernel(*make_case(N_STEPS, 1, CASES[name]), record=False)
     g = gamma.reshape(8, 8)
     np.testing.assert_array_equal(g, g.T)  # mirrored, so exactly
     assert np.linalg.eigvalsh(g).min() > 0.0
@@ -206,7 +256,7 @@ def test_gamma_stays_symmetric_positive_definite(name):
 
 @pytest.mark.parametrize("sub", [1, 2])
 def test_decimated_trace_is_every_nth_row(sub):
-    inputs = make_case(N_STEPS, sub, *CASES["ls-filtered"])
+    inputs = make_case(N_STEPS, sub, CASES["ls-filtered"])
     _, _, full, state1, gamma1 = run_kernel(*inputs, decimate=1)
     status, done, every7, state7, gamma7 = run_kernel(*inputs, decimate=7)
     assert (status, done) == (lay.STATUS_OK, N_STEPS)
@@ -217,7 +267,7 @@ def test_decimated_trace_is_every_nth_row(sub):
 
 
 def test_no_trace_gives_same_final_state():
-    inputs = make_case(N_STEPS, 1, *CASES["ls-filtered"])
+    inputs = make_case(N_STEPS, 1, CASES["ls-filtered"])
     _, _, _, state1, gamma1 = run_kernel(*inputs)
     status, done, trace, state0, gamma0 = run_kernel(*inputs, record=False)
     assert (status, done) == (lay.STATUS_OK, N_STEPS)
@@ -228,7 +278,7 @@ def test_no_trace_gives_same_final_state():
 
 def test_state_continuation_across_calls():
     # Two calls on consecutive slices must carry state and Gamma on exactly like one call.
-    p, exo, noise, state, gamma = make_case(N_STEPS, 2, *CASES["ls-filtered"])
+    p, exo, noise, state, gamma = make_case(N_STEPS, 2, CASES["ls-filtered"])
     sub, n1 = 2, 1234
     _, _, whole, state1, gamma1 = run_kernel(p, exo, noise, state, gamma)
 
@@ -260,14 +310,14 @@ def _compare_diverged_run(p, exo, noise, state, gamma, status, steps_done, decim
 
 def test_nan_noise_stops_with_nonfinite_status():
     n, bad = 1500, 1234
-    p, exo, noise, state, gamma = make_case(n, 1, *CASES["ls-filtered"])
+    p, exo, noise, state, gamma = make_case(n, 1, CASES["ls-filtered"])
     noise[bad, 0] = np.nan
     ker = _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_NONFINITE, bad + 1, 5)
     assert not np.isfinite(ker[3]).all()
 
 
 def test_tiny_runaway_stops_after_first_step():
-    p, exo, noise, state, gamma = make_case(200, 1, *CASES["paper"])
+    p, exo, noise, state, gamma = make_case(200, 1, CASES["paper"])
     p[lay.P_RUNAWAY] = 1e-7  # below the initial 1 um amplitude
     _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_RUNAWAY, 1)
 
@@ -277,7 +327,7 @@ def test_runaway_mid_run(name):
     # With 20 % wrong estimates the paper's loop first grows, so a 10 um limit is crossed
     # part-way through; the step is read off the reference and must be far from round-off.
     n, limit = 2000, 1e-5
-    p, exo, noise, state, gamma = make_case(n, 1, *CASES[name])
+    p, exo, noise, state, gamma = make_case(n, 1, CASES[name])
     _, _, trace, _, _ = run_reference(p, exo, noise, state, gamma)
     # Positions at the end of sample k are the trace's row k + 1.
     peak = np.abs(trace[1:, [0, 1, 4, 5]]).max(axis=1)
