@@ -272,11 +272,12 @@ cdef inline double now() noexcept nogil:
 
 
 def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1] noise,
-             double[::1] state, double[::1] gamma, double[:, ::1] trace, int decimate):
+             double[::1] state, double[::1] gamma, double[:, :] trace, int decimate):
     """Advance the closed loop by ``noise.shape[0]`` samples; see ``docs/kernel.md``.
 
-    ``state`` (48) and ``gamma`` (64) are updated in place, so consecutive calls continue a
-    run.  Returns ``(status, steps_done, kernel_seconds)``.
+    ``state`` (53) and ``gamma`` (64) are updated in place, so consecutive calls continue a
+    run.  ``trace`` may have any strides: a Fortran-ordered array gives each signal
+    contiguous.  Returns ``(status, steps_done, kernel_seconds)``.
     """
     if p.shape[0] != NP:
         raise ValueError(f"p must have {NP} entries, got {p.shape[0]}")

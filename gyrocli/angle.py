@@ -6,6 +6,8 @@ bounded memory and gives the same numbers as one pass.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from scipy import signal
 
@@ -37,8 +39,9 @@ class Unwrapper:
         return phi + np.pi * turns
 
 
+@functools.lru_cache(maxsize=32)
 def lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
-    """Digital Butterworth low-pass as second-order sections."""
+    """Digital Butterworth low-pass as second-order sections (cached: sweeps reuse it)."""
     return signal.butter(order, cutoff_hz, fs=fs, output="sos")
 
 
@@ -57,7 +60,7 @@ class CausalFilter:
     """sosfilt with its state carried across chunks, started at rest on the first sample."""
 
     def __init__(self, sos: np.ndarray) -> None:
-        self.sos = sos
+        self.sos = sos.copy()  # the design is cached and shared: never hand it out to mutate
         self.zi: np.ndarray | None = None
 
     def __call__(self, u: np.ndarray) -> np.ndarray:

@@ -340,20 +340,23 @@ def render(cmp: Comparison, a: str, b: str, console=None) -> None:
     from rich.table import Table
 
     console = console or Console()
-    multi = any(r.point for r in cmp.rows)
     suffix = f" ({cmp.stat})" if cmp.stat else ""
-    table = Table(title=f"A: {a}\nB: {b}")
-    if multi:
-        table.add_column("point")
-    for name in ("metric", f"A{suffix}", f"B{suffix}", "B - A", "rel", ""):
-        table.add_column(name, justify="left" if name in ("metric", "") else "right")
+    console.print(f"A: {a}\nB: {b}", markup=False, highlight=False)
+    groups: dict[str, list[Row]] = {}
     for r in cmp.rows:
-        cells = [r.metric, _fmt(r.a), _fmt(r.b), _fmt(r.diff), _fmt(r.rel),
-                 "ok" if r.ok else "FAIL"]
-        if multi:
-            cells.insert(0, ", ".join(f"{k}={_fmt(v)}" for k, v in r.point.items()))
-        table.add_row(*cells, style=None if r.ok else "bold red")
-    console.print(table)
+        groups.setdefault(_key(r.point), []).append(r)
+    for rows in groups.values():
+        point = rows[0].point
+        title = ", ".join(f"{k}={_fmt(v)}" for k, v in point.items()) if point else None
+        table = Table(title=title)
+        table.add_column("metric", overflow="fold")
+        for name in (f"A{suffix}", f"B{suffix}", "B - A", "rel"):
+            table.add_column(name, justify="right")
+        table.add_column("")
+        for r in rows:
+            table.add_row(r.metric, _fmt(r.a), _fmt(r.b), _fmt(r.diff), _fmt(r.rel),
+                          "ok" if r.ok else "FAIL", style=None if r.ok else "bold red")
+        console.print(table)
     for label, names in (("A", cmp.only_a), ("B", cmp.only_b)):
         if names:
             console.print(f"only in {label} (not compared): {', '.join(names)}")

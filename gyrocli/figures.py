@@ -667,7 +667,7 @@ def fig_sweep_heatmap(keys: tuple[str, str], values: tuple[list, list],
         im = ax.imshow(masked, origin="lower", aspect="auto", cmap="viridis" if "success" not in name else "RdYlGn",
                        vmin=0.0 if "success" in name else None, vmax=1.0 if "success" in name else None)
         for (i, j), v in np.ndenumerate(z):
-            ax.text(j, i, fmt(v, 2), ha="center", va="center", fontsize=7,
+            ax.text(j, i, fmt(v, 3), ha="center", va="center", fontsize=8,
                     color="w" if "success" not in name else "k")
         ax.set_xticks(range(len(values[0])), [str(v) for v in values[0]], fontsize=7,
                       rotation=0 if len(values[0]) <= 8 else 60)
@@ -697,13 +697,17 @@ def fig_sweep_success(key: str, curves: Sequence[tuple[str, np.ndarray, np.ndarr
     """
     fig = new_figure("sweep_success")
     ax = fig.subplots()
-    for label, x, k, n in curves:
+    xs_all = np.concatenate([np.asarray(c[1], dtype=float) for c in curves]) if curves else np.zeros(0)
+    span = float(np.ptp(xs_all)) if xs_all.size else 0.0
+    for j, (label, x, k, n) in enumerate(curves):
         p, lo, hi = wilson(k, n)
-        ax.errorbar(x, p, yerr=[p - lo, hi - p], marker="o", capsize=3, lw=1.2, label=label)
+        # Curves side by side, a little apart, so overlapping error bars stay readable.
+        dodge = (j - (len(curves) - 1) / 2) * 0.012 * (span or 1.0)
+        ax.errorbar(np.asarray(x, dtype=float) + dodge, p, yerr=[p - lo, hi - p], marker="o",
+                    capsize=3, lw=1.2, label=label)
     if key == "observer.initial_error" and not categorical:
         for edge in (-0.25, 0.25):
-            xs = np.concatenate([c[1] for c in curves]) if curves else np.zeros(0)
-            if xs.size and xs.min() <= edge <= xs.max():
+            if xs_all.size and xs_all.min() <= edge <= xs_all.max():
                 ax.axvline(edge, color="k", ls="--", lw=0.9,
                            label="paper: converges within +-25 %" if edge > 0 else None)
     if categorical:

@@ -13,12 +13,16 @@ STATE_NAMES = ("x_um", "y_um", "vx_um_s", "vy_um_s")
 class WindowStats:
     """Count, mean, variance, min and max of the samples whose time falls in [t0, t1].
 
-    Chunks are merged with Chan's parallel update, so the result does not depend on how a
-    run was cut into chunks (to round-off).
+    Sample k is at time k/fs, so a window is a range of sample indices and a chunk is
+    selected by slicing. Chunks are merged with Chan's parallel update, so the result does
+    not depend on how a run was cut into chunks (to round-off).
     """
 
-    def __init__(self, t0: float, t1: float) -> None:
+    def __init__(self, t0: float, t1: float, fs: float) -> None:
         self.t0, self.t1 = t0, t1
+        # A relative guard so that a window edge on a sample instant includes that sample.
+        self.i0 = math.ceil(t0 * fs * (1 - 1e-12))
+        self.i1 = math.floor(t1 * fs * (1 + 1e-12))
         self.n = 0
         self.mean = 0.0
         self.m2 = 0.0
@@ -27,24 +31,30 @@ class WindowStats:
         self.max = -math.inf
         self.first: float | None = None
 
-    def add(self, t: np.ndarray, v: np.ndarray) -> None:
-        sel = (t >= self.t0) & (t <= self.t1)
-        if not sel.any():
+    def add(self, k0: int, v: np.ndarray) -> None:
+        """Add samples k0 .. k0 + len(v) - 1."""
+        lo, hi = max(self.i0 - k0, 0), min(self.i1 - k0 + 1, v.size)
+        if hi <= lo:
             return
-        x = v[sel]
+        x = v[lo:hi]
         if self.first is None:
             self.first = float(x[0])
         n_b = x.size
         mean_b = float(x.mean())
-        m2_b = float(((x - mean_b) ** 2).sum())
+        d = x - mean_b
+        m2_b = float(np.dot(d, d))
         n = self.n + n_b
         delta = mean_b - self.mean
         self.mean += delta * n_b / n
         self.m2 += m2_b + delta * delta * self.n * n_b / n
         self.n = n
-        self.sumsq += float((x * x).sum())
+        self.sumsq += float(np.dot(x, x))
         self.min = min(self.min, float(x.min()))
         self.max = max(self.max, float(x.max()))
+
+    def slice(self, k0: int, n: int) -> slice:
+        """The part of a chunk of n samples starting at k0 that falls in the window."""
+        return slice(max(self.i0 - k0, 0), max(min(self.i1 - k0 + 1, n), 0))
 
     @property
     def std(self) -> float:

@@ -336,7 +336,8 @@ table{border-collapse:collapse;font-size:.85em;margin:.5em 0}
 th,td{border:1px solid #ccc;padding:2px 8px;text-align:right}th{background:#f2f2f2}
 td:first-child,th:first-child{text-align:left}
 .meta td{text-align:left}.meta td:first-child{font-weight:600}
-figure{margin:1.2em 0;padding:0}img{max-width:100%;height:auto;border:1px solid #ddd}
+figure{margin:1.2em 0;padding:0}
+img{max-width:100%;height:auto;border:1px solid #ddd;box-sizing:border-box}
 figcaption{font-size:.9em;color:#333;max-width:1400px}.paper{color:#555;font-style:italic}
 .miss{color:#a00}
 """
@@ -625,11 +626,15 @@ def read_summary(path: str | Path) -> SweepTable:
 
 
 def _sweep_reference(folder: Path) -> dict:
-    """The paper's values from the scenario stored in the first readable run file, or {}."""
+    """The paper's values from the scenario stored in the first readable run file, or {}.
+
+    Run files are looked for in the folder and one level down (``gyro sweep`` puts them in
+    ``runs/``); none, or none readable, just means no paper column.
+    """
     import h5py
     import yaml
 
-    for p in sorted(folder.glob("*.h5"))[:20]:
+    for p in [*sorted(folder.glob("*.h5")), *sorted(folder.glob("*/*.h5"))][:20]:
         try:
             with h5py.File(p, "r") as f:
                 raw = yaml.safe_load(f.attrs["scenario_yaml"])

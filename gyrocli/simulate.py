@@ -21,6 +21,8 @@ from .signals import draw_noise, exogenous, noise_stream
 
 STATUS_TEXT = {L.STATUS_OK: "ok", L.STATUS_NONFINITE: "diverged", L.STATUS_RUNAWAY: "diverged"}
 ZERO_PHASE_MAX_SAMPLES = 10_000_000  # keep the offline reference within ~80 MB
+# Trace rows of the estimates that give each physical parameter as (theta_row / theta_inv_m).
+PHYS_ROWS = {"kxx": 9, "kyy": 10, "kxy": 11, "dxx": 12, "dyy": 13, "dxy": 14}
 
 
 class SimulationDiverged(RuntimeError):
@@ -125,14 +127,14 @@ class _Accumulators:
     """Every windowed statistic of a run, fed chunk by chunk."""
 
     def __init__(self, sc: Scenario) -> None:
-        m = sc.metrics
-        self.angle = WindowStats(*m.angle_window)
-        self.angle_unc = WindowStats(*m.angle_window)
-        self.rate_int = WindowStats(*m.angle_window)
-        self.omega = WindowStats(*m.param_window)
-        self.params = {k: WindowStats(*m.param_window) for k in PARAM_NAMES}
-        self.states = [WindowStats(*m.state_window) for _ in range(4)]
-        self.last_unconverged = -1.0
+        m, fs = sc.metrics, sc.simulation.sample_rate
+        self.angle = WindowStats(*m.angle_window, fs)
+        self.angle_unc = WindowStats(*m.angle_window, fs)
+        self.rate_int = WindowStats(*m.angle_window, fs)
+        self.omega = WindowStats(*m.param_window, fs)
+        self.params = {k: WindowStats(*m.param_window, fs) for k in PARAM_NAMES}
+        self.states = [WindowStats(*m.state_window, fs) for _ in range(4)]
+        self.last_unconverged = -1  # the last sample at which a parameter was out of tolerance
 
 
 def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
@@ -169,7 +171,7 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     delay = int(round(lag * fs)) if sc.angle.lag_compensation else 0
     unwrap, lpf = Unwrapper(), CausalFilter(sos)
     acc = _Accumulators(sc)
-    conv_idx = [PARAM_NAMES.index(k) for k in sc.metrics.convergence_params]
+    conv_names = set(sc.metrics.convergence_params)
     tol = sc.metrics.convergence_tol
     keep_phi = n_total <= ZERO_PHASE_MAX_SAMPLES
     phi_all: list[np.ndarray] = []
@@ -189,57 +191,78 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         n = min(sim.chunk_steps, n_total - k0)
         exo = exogenous(sc, k0, n)
         noise = draw_noise(rng, sc.noise.sigma, n)
-        trace = np.empty((n, L.NT))
+        trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
         status_code, done, secs = _core.simulate(p, exo, noise, state, gamma, trace, 1)
         kernel_seconds += secs
-        trace = trace[:done]
-        t = (k0 + np.arange(done)) * dt
+        # One signal per row, contiguous: every step below reads whole rows.
+        tr = trace[:done].T
 
         # Angles: eq. 11 on the estimates, unwrapped, low-passed; the rotation is -LPF(phi).
-        phi = unwrap(orbit_angle(trace[:, 4], trace[:, 5], trace[:, 6], trace[:, 7], w0))
+        phi = unwrap(orbit_angle(tr[4], tr[5], tr[6], tr[7], w0))
         measured = -lpf(phi)
         # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
         om = exo[:, 0]
-        inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) / 6.0 * (dt / sub)
-        per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1)
-        truth = truth_angle + np.concatenate([[0.0], np.cumsum(per_sample[:-1])])
-        truth_angle = truth[-1] + per_sample[-1] if done else truth_angle
+        inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) * (dt / sub / 6.0)
+        per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
+        truth = np.empty(done)
+        truth[0] = truth_angle
+        np.cumsum(per_sample[:-1], out=truth[1:])
+        truth[1:] += truth_angle
+        truth_angle = truth[-1] + per_sample[-1]
         if keep_phi:
             phi_all.append(phi)
             truth_all.append(truth)
-        omega_hat = trace[:, 8]
-        rate_int = rate_angle + np.concatenate([[0.0], np.cumsum(omega_hat[:-1]) * dt])
-        rate_angle = rate_int[-1] + omega_hat[-1] * dt if done else rate_angle
+        omega_true = om[: 2 * done * sub : 2 * sub]
+        omega_hat = tr[8]
+        rate_int = np.empty(done)
+        rate_int[0] = rate_angle
+        np.cumsum(omega_hat[:-1] * dt, out=rate_int[1:])
+        rate_int[1:] += rate_angle
+        rate_angle = rate_int[-1] + omega_hat[-1] * dt
 
-        # Lag compensation: the measured angle at t is scored against the truth at t - lag.
-        shifted = np.concatenate([truth_tail, truth])
+        # Lag compensation: the measured angle at sample k is scored against the truth at
+        # k - delay (the filter's group delay), so that error belongs to sample k - delay.
+        err = np.degrees(measured - truth)
         if delay:
-            ok = np.arange(done) + truth_tail.size - delay >= 0
-            idx = np.arange(done)[ok]
-            truth_lagged = shifted[idx + truth_tail.size - delay]
-            acc.angle.add(t[ok] - delay * dt, np.degrees(measured[ok] - truth_lagged))
+            shifted = np.concatenate([truth_tail, truth])
+            first = max(0, delay - truth_tail.size)
+            lo = first + truth_tail.size - delay
+            lagged = np.degrees(measured[first:] - shifted[lo: lo + done - first])
+            acc.angle.add(k0 + first - delay, lagged)
             truth_tail = shifted[-delay:]
         else:
-            acc.angle.add(t, np.degrees(measured - truth))
-        acc.angle_unc.add(t, np.degrees(measured - truth))
-        acc.rate_int.add(t, np.degrees(rate_int - truth))
-        acc.omega.add(t, np.degrees(omega_hat - om[: 2 * done * sub : 2 * sub]))
+            acc.angle.add(k0, err)
+        acc.angle_unc.add(k0, err)
+        acc.rate_int.add(k0, np.degrees(rate_int - truth))
+        w = acc.omega.slice(k0, done)
+        acc.omega.add(k0 + w.start, np.degrees(omega_hat[w] - omega_true[w]))
 
-        est = physical_estimates(trace[:, 8:16])
-        rel = np.stack([est[k] / true_phys[k] - 1.0 if true_phys[k] != 0 else est[k] for k in PARAM_NAMES])
-        for j, k in enumerate(PARAM_NAMES):
-            acc.params[k].add(t, rel[j])
-        bad = np.nonzero(np.any(~(np.abs(rel[conv_idx]) <= tol), axis=0))[0]
-        if bad.size:
-            acc.last_unconverged = t[bad[-1]]
+        # Parameter errors: every parameter inside the window, the converging ones everywhere.
+        m_hat = 1.0 / tr[15]
+        estimate = {"m": m_hat}
+        estimate.update({k: tr[row] * m_hat for k, row in PHYS_ROWS.items() if k in conv_names})
+        rel = {k: _relative(v, true_phys[k]) for k, v in estimate.items()}
+        for k in PARAM_NAMES:
+            if k in rel:
+                acc.params[k].add(k0, rel[k])
+            else:  # only the window is needed: compute only that part
+                w = acc.params[k].slice(k0, done)
+                acc.params[k].add(k0 + w.start, _relative(tr[PHYS_ROWS[k], w] * m_hat[w], true_phys[k]))
+        bad = np.zeros(done, dtype=bool)
+        for k in conv_names:
+            bad |= ~(np.abs(rel[k]) <= tol)
+        last = np.flatnonzero(bad)
+        if last.size:
+            acc.last_unconverged = k0 + int(last[-1])
+        w = acc.states[0].slice(k0, done)
         for j in range(4):
-            acc.states[j].add(t, (trace[:, 4 + j] - trace[:, j]) * 1e6)
+            acc.states[j].add(k0 + w.start, (tr[4 + j, w] - tr[j, w]) * 1e6)
 
         if dec:
             rows = slice(0, done, dec)
-            _keep(kept, "time", t[rows])
-            _keep(kept, "trace", trace[rows])
-            _keep(kept, "omega", om[: 2 * done * sub : 2 * sub][rows])
+            _keep(kept, "time", (k0 + np.arange(0, done, dec)) * dt)
+            _keep(kept, "trace", tr[:, rows])
+            _keep(kept, "omega", omega_true[rows])
             _keep(kept, "phi", np.degrees(phi[rows]))
             _keep(kept, "measured", np.degrees(measured[rows]))
             _keep(kept, "truth", np.degrees(truth[rows]))
@@ -256,14 +279,13 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     zero_phase_std = math.nan
     if keep_phi and phi_all and status == "ok":
         full = np.concatenate(phi_all)
-        tt = np.arange(full.size) * dt
-        ref = WindowStats(*sc.metrics.angle_window)
+        ref = WindowStats(*sc.metrics.angle_window, fs)
         truth_full = np.degrees(np.concatenate(truth_all))
-        ref.add(tt, np.degrees(-zero_phase(sos, full)) - truth_full)
+        ref.add(0, np.degrees(-zero_phase(sos, full)) - truth_full)
         zero_phase_std = ref.std
 
-    conv_time = acc.last_unconverged + dt if acc.last_unconverged >= 0 else 0.0
-    converged = status == "ok" and acc.last_unconverged < steps * dt - dt * 1.5
+    conv_time = (acc.last_unconverged + 1) * dt
+    converged = status == "ok" and acc.last_unconverged < steps - 1
     metrics = {
         "status": status,
         "angle_error_std_deg": finite_or_none(acc.angle.std),
@@ -293,16 +315,21 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     return result
 
 
+def _relative(estimate: np.ndarray, true: float) -> np.ndarray:
+    """Relative error; a parameter that is truly 0 (kxy = 0, say) gets its absolute error."""
+    return estimate / true - 1.0 if true != 0 else estimate
+
+
 def _keep(store: dict[str, list[np.ndarray]], name: str, value: np.ndarray) -> None:
     store.setdefault(name, []).append(np.array(value, copy=True))
 
 
 def _assemble(kept: dict[str, list[np.ndarray]], angle_offset_deg: float) -> dict[str, np.ndarray]:
-    cat = {k: np.concatenate(v) if v else np.zeros(0) for k, v in kept.items()}
-    tr = cat.pop("trace", np.zeros((0, L.NT)))
+    tr = np.concatenate(kept.pop("trace"), axis=1)
+    cat = {k: np.concatenate(v) for k, v in kept.items()}
     out = {"time": cat["time"]}
     for j, name in enumerate(L.TRACE_COLUMNS):
-        out[name] = tr[:, j]
+        out[name] = tr[j]
     out["omega"] = cat["omega"]
     out["phi"] = cat["phi"]
     out["angle_measured"] = cat["measured"] - angle_offset_deg

@@ -50,6 +50,7 @@ import time
 import uuid
 import zlib
 from collections.abc import Callable, Iterable, Iterator
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -501,30 +502,32 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _dask(tasks: list[dict], scheduler: str, workers: int) -> Iterator[dict]:
+def _dask(tasks: list[dict], scheduler: Any, workers: int) -> Iterator[dict]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
         raise ScenarioError("--scheduler: needs dask.distributed "
                             "(pip install 'gyrocli[sweep]')") from None
-    cluster = None
-    try:
-        if scheduler == "local":
-            cluster = LocalCluster(n_workers=min(workers, len(tasks)), threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
-            client = Client(cluster)
+    with ExitStack() as stack:
+        if not isinstance(scheduler, str):
+            client = scheduler  # the caller's Client: used, not closed
+        elif scheduler == "local":
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=min(workers, len(tasks)), threads_per_worker=1, processes=True,
+                dashboard_address=None))
+            client = stack.enter_context(Client(cluster))
         else:
             try:
-                client = Client(scheduler, timeout="10s")
+                client = stack.enter_context(Client(scheduler, timeout="10s"))
             except (OSError, ValueError, TypeError) as exc:
                 raise ScenarioError(f"--scheduler: cannot connect to {scheduler} "
                                     f"({type(exc).__name__}: {exc})") from None
+        token = uuid.uuid4().hex[:12]
+        # Explicit, unique keys: identical tasks must never be merged as one pure result.
+        futures = [client.submit(execute, task, key=f"gyrocli-run-{token}-{task['index']}",
+                                 pure=False) for task in tasks]
+        index = {fut.key: task["index"] for fut, task in zip(futures, tasks)}
         try:
-            token = uuid.uuid4().hex[:12]
-            # Explicit, unique keys: identical tasks must not be merged as pure results.
-            futures = [client.submit(execute, task, key=f"gyrocli-run-{token}-{task['index']}",
-                                     pure=False) for task in tasks]
-            index = {fut.key: task["index"] for fut, task in zip(futures, tasks)}
             for fut in as_completed(futures):
                 try:
                     res = fut.result()
@@ -532,11 +535,9 @@ def _dask(tasks: list[dict], scheduler: str, workers: int) -> Iterator[dict]:
                     res = _lost(index[fut.key], exc)
                 fut.release()
                 yield res
-        finally:
-            client.close()
-    finally:
-        if cluster is not None:
-            cluster.close()
+        except BaseException:
+            client.cancel(futures)  # interrupted: the runs not done yet are dropped
+            raise
 
 
 def _lost(index: int, exc: BaseException) -> dict:
@@ -578,15 +579,17 @@ def _stored_sha(path: Path) -> str | None:
         return None
 
 
-def executor_name(scheduler: str | None, workers: int) -> str:
-    """How a sweep runs: ``inline``, ``processes`` or ``dask:ADDRESS``."""
-    if scheduler:
+def executor_name(scheduler: Any, workers: int) -> str:
+    """How a sweep runs: ``inline``, ``processes``, ``dask:local`` or ``dask:ADDRESS``."""
+    if isinstance(scheduler, str):
         return f"dask:{scheduler}"
+    if scheduler is not None:
+        return f"dask:{getattr(scheduler, 'scheduler_info', dict)().get('address', 'client')}"
     return "inline" if workers == 1 else "processes"
 
 
 def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
-              scheduler: str | None = None, resume: bool = False,
+              scheduler: Any = None, resume: bool = False,
               on_result: Callable[[dict, int, int], None] | None = None) -> SweepResult:
     """Run every run of a sweep that is not done yet and write the summary and aggregates.
 
@@ -599,9 +602,11 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     workers : int, optional
         Processes (default ``os.cpu_count()``); 1 runs in this process. With
         ``scheduler="local"``, the LocalCluster's workers; unused with an address.
-    scheduler : str, optional
-        None for local processes, ``"local"`` for a Dask LocalCluster, or a Dask scheduler
-        address (``tcp://host:8786``), whose workers must see ``out`` at the same path.
+    scheduler : str or distributed.Client, optional
+        None for local processes, ``"local"`` for a Dask LocalCluster, a Dask scheduler
+        address (``tcp://host:8786``), or a connected ``distributed.Client`` (for instance
+        on a dask-jobqueue cluster; left open). Remote workers must see ``out`` at the same
+        path and have gyrocli installed.
     resume : bool
         Skip runs whose file is complete and holds the same resolved scenario.
     on_result : callable, optional
@@ -647,7 +652,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     t_exec = time.perf_counter()
     if not todo:
         results: Iterable[dict] = ()
-    elif scheduler:
+    elif scheduler is not None:
         results = _dask(todo, scheduler, workers)
     elif workers == 1 or len(todo) == 1:
         results = _inline(todo)
@@ -684,7 +689,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
         "diverged": counts["diverged"], "errors": counts["error"], "resumed": total - executed,
         "success_rate": succeeded / finished if finished else None,
         "executor": executor_name(scheduler, workers),
-        "workers": None if scheduler and scheduler != "local" else workers,
+        "workers": workers if scheduler in (None, "local") else None,
         "wall_seconds": t_end - t_start,
         "runs_per_second": executed / (t_end - t_exec) if executed else None,
         "points": points,
