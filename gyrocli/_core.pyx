@@ -7,7 +7,7 @@ plain-NumPy twin in ``tests/reference_stepper.py`` is checked against this file.
 here allocates or touches Python objects inside the step loop.
 """
 
-from libc.math cimport exp, fabs, isfinite
+from libc.math cimport cos, exp, fabs, floor, isfinite, sin, sqrt
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 # Indices of the flat parameter vector (must match gyrocli/_layout.py).
@@ -27,9 +27,23 @@ cdef enum:
     P_RUNAWAY = 43
     P_AUG = 44
     P_QDECAY = 45
-    NP = 46
-    NS = 53
+    P_USE_TRUE = 46
+    P_CENTRIFUGAL = 47
+    P_ANGACC = 48
+    P_SAMPLED = 49
+    P_DELAY = 50
+    P_PREDICT = 51
+    P_SINC = 52
+    P_DAC_LSB = 53
+    P_DAC_FS = 54
+    P_ADC_LSB = 55
+    P_ADC_FS = 56
+    NP = 57
     S_CLOCK = 52
+    S_UHELD = 53      # the control held by the DAC over the current sample (sampled mode)
+    S_UBUF = 55       # computation-delay line, MAXDELAY pairs (sampled mode)
+    MAXDELAY = 8
+    NS = 71
     NT = 20
 
 cdef enum:
@@ -53,6 +67,13 @@ cdef struct Params:
     double runaway
     int aug           # 1: adapt on the augmented error (swapping lemma)
     double qdecay     # time constant of the process noise on th1..th7 (s); 0: constant
+    int use_true      # controller cancels the true parameters (the paper's ideal compensation)
+    int centrifugal, angacc   # plant terms m Omega^2 r and m Omega' x r, off in the paper
+    int sampled       # 1: DAC zero-order hold and ADC sample-and-hold at the sample rate
+    int delay         # computation delay (samples)
+    int predict, sinc # sampled-mode compensations
+    double dac_lsb, dac_fs, adc_lsb, adc_fs
+    double w0
 
 
 cdef Params fill_params(const double[::1] p):
@@ -76,18 +97,89 @@ cdef Params fill_params(const double[::1] p):
     P.runaway = p[P_RUNAWAY]
     P.aug = <int>p[P_AUG]
     P.qdecay = p[P_QDECAY]
+    P.use_true = <int>p[P_USE_TRUE]
+    P.centrifugal = <int>p[P_CENTRIFUGAL]
+    P.angacc = <int>p[P_ANGACC]
+    P.sampled = <int>p[P_SAMPLED]
+    P.delay = <int>p[P_DELAY]
+    P.predict = <int>p[P_PREDICT]
+    P.sinc = <int>p[P_SINC]
+    P.dac_lsb = p[P_DAC_LSB]; P.dac_fs = p[P_DAC_FS]
+    P.adc_lsb = p[P_ADC_LSB]; P.adc_fs = p[P_ADC_FS]
+    P.w0 = sqrt(P.w0sq)
     return P
+
+
+cdef inline void feedback(const Params* P, const double* th, double xh, double yh,
+                          double vxh, double vyh, double* fx, double* fy) noexcept nogil:
+    # eq. 5 without beta: cancel the stiffness and damping, impose w0, on the estimated state.
+    cdef double mh
+    if P.use_true:
+        fx[0] = P.dxx * vxh + P.dxy * vyh + P.kxx * xh + P.kxy * yh - P.m * P.w0sq * xh
+        fy[0] = P.dxy * vxh + P.dyy * vyh + P.kxy * xh + P.kyy * yh - P.m * P.w0sq * yh
+    else:
+        mh = 1.0 / th[7]
+        fx[0] = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - P.w0sq * xh)
+        fy[0] = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - P.w0sq * yh)
 
 
 cdef inline void control(const Params* P, const double* X, double bx, double by,
                          double* ux, double* uy) noexcept nogil:
-    # eq. 5: cancel the estimated stiffness and damping, impose w0; beta is a force.
-    cdef const double* th = X + 8
-    cdef double mh = 1.0 / th[7]
-    ux[0] = mh * (th[4] * X[6] + th[6] * X[7] + th[1] * X[4] + th[3] * X[5]
-                  - P.w0sq * X[4]) + bx
-    uy[0] = mh * (th[6] * X[6] + th[5] * X[7] + th[3] * X[4] + th[2] * X[5]
-                  - P.w0sq * X[5]) + by
+    # Continuous mode: eq. 5 now; sampled mode: what the DAC holds (beta included).
+    if P.sampled:
+        ux[0] = X[S_UHELD]
+        uy[0] = X[S_UHELD + 1]
+    else:
+        feedback(P, X + 8, X[4], X[5], X[6], X[7], ux, uy)
+        ux[0] = ux[0] + bx
+        uy[0] = uy[0] + by
+
+
+cdef inline double quantize(double v, double lsb, double fs) noexcept nogil:
+    # A converter of step lsb and range +-fs; lsb = 0 is an ideal one.
+    if lsb <= 0.0:
+        return v
+    if v > fs:
+        v = fs
+    elif v < -fs:
+        v = -fs
+    return lsb * floor(v / lsb + 0.5)
+
+
+cdef inline void sample_control(const Params* P, double* X, double bx, double by) noexcept nogil:
+    # Sampled mode, at a sample instant: compute u, convert it, push it through the delay line.
+    cdef double tau, c, s, xh, yh, vxh, vyh, fx, fy, gain
+    cdef int i
+    xh = X[4]; yh = X[5]; vxh = X[6]; vyh = X[7]
+    if P.predict:
+        # The held u acts on average (delay + 1/2) samples late: rotate the estimate that far
+        # along the compensated orbit (x'' + w0^2 x = 0) before using it.
+        tau = (P.delay + 0.5) * P.dt
+        c = cos(P.w0 * tau); s = sin(P.w0 * tau)
+        xh = X[4] * c + X[6] / P.w0 * s
+        vxh = -X[4] * P.w0 * s + X[6] * c
+        yh = X[5] * c + X[7] / P.w0 * s
+        vyh = -X[5] * P.w0 * s + X[7] * c
+    feedback(P, X + 8, xh, yh, vxh, vyh, &fx, &fy)
+    if P.sinc:
+        # A zero-order hold passes w0 with gain sinc(w0 dt / 2): give it back.
+        gain = 0.5 * P.w0 * P.dt
+        gain = sin(gain) / gain
+        fx = fx / gain
+        fy = fy / gain
+    fx = quantize(fx + bx, P.dac_lsb, P.dac_fs)
+    fy = quantize(fy + by, P.dac_lsb, P.dac_fs)
+    if P.delay == 0:
+        X[S_UHELD] = fx
+        X[S_UHELD + 1] = fy
+        return
+    X[S_UHELD] = X[S_UBUF]
+    X[S_UHELD + 1] = X[S_UBUF + 1]
+    for i in range(P.delay - 1):
+        X[S_UBUF + 2 * i] = X[S_UBUF + 2 * i + 2]
+        X[S_UBUF + 2 * i + 1] = X[S_UBUF + 2 * i + 3]
+    X[S_UBUF + 2 * (P.delay - 1)] = fx
+    X[S_UBUF + 2 * (P.delay - 1) + 1] = fy
 
 
 cdef inline void error_filter(const Params* P, const double* th, const double* eps,
@@ -106,8 +198,9 @@ cdef inline void error_filter(const Params* P, const double* th, const double* e
                - 2.0 * th[0] * eps[2] - P.g2y * outy[0] + fy)
 
 
-cdef inline void rhs(const Params* P, const double* X, double om, double bx, double by,
-                     double nx, double ny, const double* G, double* dX) noexcept nogil:
+cdef inline void rhs(const Params* P, const double* X, double om, double omdot, double bx,
+                     double by, double nx, double ny, const double* G,
+                     double* dX) noexcept nogil:
     cdef const double* th = X + 8
     cdef double ux, uy, ex, ey, outx, outy, acc, fx = 0.0, fy = 0.0, zqx = 0.0, zqy = 0.0
     cdef double zx[8]
@@ -126,9 +219,19 @@ cdef inline void rhs(const Params* P, const double* X, double om, double bx, dou
         + 2.0 * om * X[3]
     dX[3] = (uy - P.dxy * X[2] - P.dyy * X[3] - P.kxy * X[0] - P.kyy * X[1]) / P.m \
         - 2.0 * om * X[2]
+    if P.centrifugal:
+        dX[2] = dX[2] + om * om * X[0]
+        dX[3] = dX[3] + om * om * X[1]
+    if P.angacc:
+        dX[2] = dX[2] + omdot * X[1]
+        dX[3] = dX[3] - omdot * X[0]
 
-    # Innovation: measured minus estimated velocity (or position), noise held per sample.
-    if P.meas_pos:
+    # Innovation: measured minus estimated velocity (or position), noise held per sample. In
+    # sampled mode (nx, ny) is the whole held ADC sample.
+    if P.sampled:
+        ex = nx - (X[4] if P.meas_pos else X[6])
+        ey = ny - (X[5] if P.meas_pos else X[7])
+    elif P.meas_pos:
         ex = X[0] + nx - X[4]
         ey = X[1] + ny - X[5]
     else:
@@ -174,7 +277,8 @@ cdef inline void rhs(const Params* P, const double* X, double om, double bx, dou
             r[j] = zx[j] * P.wx * ex + zy[j] * P.wy * ey
         else:
             r[j] = phix[j] * ex + phiy[j] * ey
-    dX[S_CLOCK] = 0.0  # the clock advances once per sample, outside the integrator
+    for i in range(S_CLOCK, NS):
+        dX[i] = 0.0  # clock and held control change once per sample, outside the integrator
 
     # Parameter update th' = S Gamma r (masked rows stay put).
     for i in range(8):
@@ -237,16 +341,20 @@ cdef inline void rk4(const Params* P, double* X, const double* e0, const double*
                      double* tmp) noexcept nogil:
     cdef int i
     cdef double h = P.h
-    rhs(P, X, e0[0], e0[1], e0[2], nx, ny, G, k1)
+    # Omega' at the three instants, from the parabola through them (exact for a quadratic).
+    cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
+    cdef double d1 = (e2[0] - e0[0]) / h
+    cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
+    rhs(P, X, e0[0], d0, e0[1], e0[2], nx, ny, G, k1)
     for i in range(NS):
         tmp[i] = X[i] + 0.5 * h * k1[i]
-    rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k2)
+    rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, G, k2)
     for i in range(NS):
         tmp[i] = X[i] + 0.5 * h * k2[i]
-    rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k3)
+    rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, G, k3)
     for i in range(NS):
         tmp[i] = X[i] + h * k3[i]
-    rhs(P, tmp, e2[0], e2[1], e2[2], nx, ny, G, k4)
+    rhs(P, tmp, e2[0], d2, e2[1], e2[2], nx, ny, G, k4)
     for i in range(NS):
         X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
@@ -275,7 +383,7 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
              double[::1] state, double[::1] gamma, double[:, :] trace, int decimate):
     """Advance the closed loop by ``noise.shape[0]`` samples; see ``docs/kernel.md``.
 
-    ``state`` (53) and ``gamma`` (64) are updated in place, so consecutive calls continue a
+    ``state`` (71) and ``gamma`` (64) are updated in place, so consecutive calls continue a
     run.  ``trace`` may have any strides: a Fortran-ordered array gives each signal
     contiguous.  Returns ``(status, steps_done, kernel_seconds)``.
     """
@@ -300,7 +408,7 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
     cdef double k3[NS]
     cdef double k4[NS]
     cdef double tmp[NS]
-    cdef double ux, uy, nx, ny, t_start, t_end
+    cdef double ux, uy, nx, ny, zx, zy, t_start, t_end
     cdef Py_ssize_t k, i, row = 0, steps = 0
     cdef int status = STATUS_OK, s
     cdef const double* e
@@ -312,21 +420,28 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
     with nogil:
         t_start = now()
         for k in range(n):
-            nx = noise[k, 0]
-            ny = noise[k, 1]
+            e = &exo[2 * k * P.sub, 0]
+            # What the sensor reads at this sample instant (noise held over the sample).
+            zx = (X[0] if P.meas_pos else X[2]) + noise[k, 0]
+            zy = (X[1] if P.meas_pos else X[3]) + noise[k, 1]
+            if P.sampled:
+                # ADC: the reading is converted and held; the DAC gets this sample's u.
+                zx = quantize(zx, P.adc_lsb, P.adc_fs)
+                zy = quantize(zy, P.adc_lsb, P.adc_fs)
+                nx = zx
+                ny = zy
+                sample_control(&P, X, e[1], e[2])
+            else:
+                nx = noise[k, 0]
+                ny = noise[k, 1]
             if record and k % decimate == 0:
                 for i in range(16):
                     trace[row, i] = X[i]
-                e = &exo[2 * k * P.sub, 0]
                 control(&P, X, e[1], e[2], &ux, &uy)
                 trace[row, 16] = ux
                 trace[row, 17] = uy
-                if P.meas_pos:
-                    trace[row, 18] = X[0] + nx
-                    trace[row, 19] = X[1] + ny
-                else:
-                    trace[row, 18] = X[2] + nx
-                    trace[row, 19] = X[3] + ny
+                trace[row, 18] = zx
+                trace[row, 19] = zy
                 row += 1
             if P.gain_ls:
                 gamma_update(&P, X, G)

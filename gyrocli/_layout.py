@@ -18,16 +18,24 @@ P_DT, P_SUB = 41, 42
 P_RUNAWAY = 43
 P_AUG = 44
 P_QDECAY = 45
-NP = 46
+P_USE_TRUE = 46  # the controller cancels the true parameters (ideal compensation)
+P_CENTRIFUGAL, P_ANGACC = 47, 48  # plant terms the paper leaves out
+P_SAMPLED = 49  # DAC zero-order hold / ADC sample-and-hold
+P_DELAY, P_PREDICT, P_SINC = 50, 51, 52  # computation delay (samples) and its compensations
+P_DAC_LSB, P_DAC_FS, P_ADC_LSB, P_ADC_FS = 53, 54, 55, 56  # converters (0 LSB: ideal)
+NP = 57
+MAXDELAY = 8
 
 # State vector.
-NS = 53
+NS = 71
 S_PLANT = slice(0, 4)
 S_OBS = slice(4, 8)
 S_THETA = slice(8, 16)
 S_EPS = slice(16, 48)
 S_AUG = slice(48, 52)  # the augmented-error filter
 S_CLOCK = 52  # time since the start of the run (s), advanced once per sample
+S_UHELD = slice(53, 55)  # the control the DAC holds over the current sample (sampled mode)
+S_UBUF = slice(55, 71)  # the computation-delay line (sampled mode)
 NG = 64  # Gamma, 8 x 8 row-major
 
 # Estimated parameters, in kernel order.

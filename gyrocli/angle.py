@@ -56,6 +56,21 @@ def dc_group_delay(sos: np.ndarray, fs: float) -> float:
     return float(-np.angle(h[0]) / (2 * np.pi * f))
 
 
+@functools.lru_cache(maxsize=32)
+def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> np.ndarray:
+    """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow)."""
+    return signal.butter(order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass",
+                         fs=fs, output="sos")
+
+
+def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:
+    """Group delay of the filter at f (s), from the slope of its unwrapped phase."""
+    df = 1e-3 * f_hz
+    _, h = signal.sosfreqz(sos, worN=[f_hz - df, f_hz + df], fs=fs)
+    dphi = np.angle(h[1] / h[0])
+    return float(-dphi / (2 * np.pi * 2 * df))
+
+
 class CausalFilter:
     """sosfilt with its state carried across chunks, started at rest on the first sample."""
 
@@ -67,7 +82,8 @@ class CausalFilter:
         if u.size == 0:
             return u
         if self.zi is None:
-            # Start in steady state at the first value, as a sensor switched on would settle.
+            # Start in steady state at the first value, as a sensor switched on would settle
+            # (a band-pass has no DC gain, so this is a start at rest for it).
             self.zi = signal.sosfilt_zi(self.sos) * u[0]
         y, self.zi = signal.sosfilt(self.sos, u, zi=self.zi)
         return y

@@ -35,6 +35,56 @@ class Orbit(_Block):
     inclination_deg: float = Field(0.0, description="initial inclination of the major axis (deg)")
 
 
+PhysicalName = Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"]
+
+
+class Event(_Block):
+    """A sudden change of a true parameter (e.g. the paper's damping rise at 0.5 s)."""
+
+    time_s: NonNegative = Field(description="when the change happens (s)")
+    parameter: PhysicalName = Field(description="which true parameter changes")
+    scale: Optional[Positive] = Field(None, description="multiply the parameter by this")
+    value: Optional[float] = Field(None, description="or set it to this value (SI)")
+
+    @model_validator(mode="after")
+    def _one_of(self) -> "Event":
+        if (self.scale is None) == (self.value is None):
+            raise ValueError("give exactly one of scale and value")
+        return self
+
+
+class Drift(_Block):
+    """A slow change of a true parameter, as temperature would cause."""
+
+    parameter: PhysicalName = Field(description="which true parameter drifts")
+    kind: Literal["linear", "exponential"] = Field("linear", description="p(1 + r t) or p exp(r t)")
+    rate_per_s: float = Field(description="relative rate r (1/s)")
+    start_s: NonNegative = Field(0.0, description="the drift starts here (s)")
+
+
+def plant_at(base: dict[str, float], events: list, drifts: list, t: float) -> dict[str, float]:
+    """True plant parameters at time t: events applied in time order, then drifts."""
+    out = dict(base)
+    for ev in sorted(events, key=lambda e: e.time_s):
+        if ev.time_s <= t:
+            out[ev.parameter] = out[ev.parameter] * ev.scale if ev.scale is not None else ev.value
+    for dr in drifts:
+        if t > dr.start_s:
+            tau = t - dr.start_s
+            out[dr.parameter] *= (1 + dr.rate_per_s * tau) if dr.kind == "linear" else math.exp(dr.rate_per_s * tau)
+    return out
+
+
+def check_physical(p: dict[str, float], where: str) -> None:
+    """The plant must stay a plant: positive mass, definite stiffness, semi-definite damping."""
+    if p["m"] <= 0:
+        raise ValueError(f"{where}.m: mass must be > 0")
+    if p["kxx"] <= 0 or p["kyy"] <= 0 or p["kxx"] * p["kyy"] <= p["kxy"] ** 2:
+        raise ValueError(f"{where}.kxy: stiffness matrix not positive definite (kxx*kyy <= kxy^2)")
+    if p["dxx"] < 0 or p["dyy"] < 0 or p["dxx"] * p["dyy"] < p["dxy"] ** 2:
+        raise ValueError(f"{where}.dxy: damping matrix not positive semi-definite (dxx*dyy < dxy^2)")
+
+
 class Plant(_Block):
     m: Positive = Field(1.8e-7, description="proof mass (kg)")
     kxx: Positive = Field(63.96, description="stiffness along x (N/m)")
@@ -44,13 +94,20 @@ class Plant(_Block):
     dyy: NonNegative = Field(4.5e-6, description="damping along y (N s/m)")
     dxy: float = Field(3.6e-7, description="cross damping (N s/m)")
     orbit: Orbit = Field(default_factory=Orbit, description="initial orbit of the proof mass")
+    centrifugal: bool = Field(False, description="include m Omega^2 (x, y), left out by the paper")
+    angular_acceleration: bool = Field(False, description="include m Omega' (y, -x), left out by the paper")
+    events: list[Event] = Field(default_factory=list, description="sudden changes of true parameters")
+    drift: list[Drift] = Field(default_factory=list, description="slow drifts of true parameters")
+    drift_update_s: Positive = Field(1.0e-3, description="drifts are applied piecewise constant, this often (s)")
+
+    def base(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in PARAMETERS}
 
     @model_validator(mode="after")
     def _positive_definite(self) -> "Plant":
-        if self.kxx * self.kyy <= self.kxy**2:
-            raise ValueError("plant.kxy: stiffness matrix not positive definite (kxx*kyy <= kxy^2)")
-        if self.dxx * self.dyy < self.dxy**2:
-            raise ValueError("plant.dxy: damping matrix not positive semi-definite (dxx*dyy < dxy^2)")
+        check_physical(self.base(), "plant")
+        for i, ev in enumerate(sorted(self.events, key=lambda e: e.time_s)):
+            check_physical(plant_at(self.base(), self.events, [], ev.time_s), f"plant.events.{i}")
         return self
 
 
@@ -158,12 +215,18 @@ class Observer(_Block):
 
 class Controller(_Block):
     w0_hz: Positive = Field(3200.0, description="designated resonant frequency w0/(2 pi) (Hz)")
+    use_true_parameters: bool = Field(
+        False, description="cancel the true parameters (the paper's ideal compensation, section 6)")
 
 
 class Angle(_Block):
     order: Annotated[int, Field(ge=1, le=12)] = Field(5, description="Butterworth low-pass order")
     cutoff_hz: Positive = Field(200.0, description="low-pass corner (Hz)")
     lag_compensation: bool = Field(True, description="score the angle shifted by the filter's DC group delay")
+    flow: Literal["lowpass", "bandpass"] = Field(
+        "lowpass", description="lowpass: eq. 11 then LPF (Fig. 3); bandpass: band-pass the states around w0 first (Fig. 13)")
+    bandpass_half_width_hz: Positive = Field(1000.0, description="half-width of the band-pass around w0 (Hz)")
+    bandpass_order: Annotated[int, Field(ge=1, le=8)] = Field(2, description="band-pass Butterworth order")
 
 
 class Simulation(_Block):
@@ -172,6 +235,15 @@ class Simulation(_Block):
     substeps: Annotated[int, Field(ge=1, le=64)] = Field(1, description="RK4 sub-steps per sample")
     chunk_steps: Annotated[int, Field(ge=1000)] = Field(100_000, description="samples per kernel call (bounds memory)")
     runaway_m: Positive = Field(1.0e-3, description="a position above this (m) stops the run as diverged")
+    mode: Literal["continuous", "sampled"] = Field(
+        "continuous", description="continuous control (the paper), or a DAC zero-order hold and ADC at sample_rate")
+    delay_samples: Annotated[int, Field(ge=0, le=8)] = Field(0, description="sampled: computation delay (samples)")
+    predict: bool = Field(False, description="sampled: predict the state (delay + 1/2) samples ahead")
+    sinc_correction: bool = Field(False, description="sampled: divide the feedback by the hold's sinc(w0 dt/2)")
+    dac_bits: Optional[Annotated[int, Field(ge=2, le=64)]] = Field(None, description="sampled: DAC resolution (bits); none: ideal")
+    dac_full_scale_n: Positive = Field(1.0e-4, description="sampled: DAC range +- (N)")
+    adc_bits: Optional[Annotated[int, Field(ge=2, le=64)]] = Field(None, description="sampled: ADC resolution (bits); none: ideal")
+    adc_full_scale: Positive = Field(0.04, description="sampled: ADC range +- (m/s, or m for position)")
 
 
 Window = tuple[float, float]
@@ -184,6 +256,10 @@ class Metrics(_Block):
     convergence_tol: Positive = Field(0.01, description="relative error that counts as converged")
     convergence_params: list[Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"]] = Field(
         default_factory=lambda: ["m", "kxx", "kyy", "kxy"], description="parameters that must converge")
+    attribution: bool = Field(
+        False, description="also run with the true parameters in the controller and split the angle error")
+    allan: bool = Field(False, description="overlapping Allan deviation of the angle and rate errors")
+    allan_rate_hz: Positive = Field(1000.0, description="samples are block-averaged to this rate for the ADEV (Hz)")
 
 
 SIGNALS = ("states", "estimates", "parameters", "control", "measurement", "angle")
@@ -241,6 +317,18 @@ class Scenario(_Block):
             t0, t1 = getattr(self.metrics, key)
             if not (0 <= t0 < t1 <= sim.duration + 1e-12):
                 raise ValueError(f"metrics.{key}: [{t0:g}, {t1:g}] s is not inside the run (0 to {sim.duration:g} s)")
+        if sim.mode == "continuous":
+            for key in ("delay_samples", "dac_bits", "adc_bits"):
+                if getattr(sim, key):
+                    raise ValueError(f"simulation.{key}: needs simulation.mode: sampled")
+        if self.angle.flow == "bandpass" and self.angle.bandpass_half_width_hz >= self.controller.w0_hz:
+            raise ValueError("angle.bandpass_half_width_hz: the band must lie above 0 Hz (half-width < w0_hz)")
+        for i, ev in enumerate(self.plant.events):
+            if ev.time_s > sim.duration:
+                raise ValueError(f"plant.events.{i}.time_s: {ev.time_s:g} s is after the end of the run")
+        if self.plant.drift:
+            check_physical(plant_at(self.plant.base(), self.plant.events, self.plant.drift, sim.duration),
+                           "plant.drift")
         err = self.observer.initial_error
         errors = err.values() if isinstance(err, dict) else [err]
         if any(e <= -1 for e in errors):
@@ -359,14 +447,18 @@ def reference_markdown() -> str:
             key = f"{prefix}{name}"
             ann = info.annotation
             sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+            args = getattr(ann, "__args__", ())
+            if getattr(ann, "__origin__", None) is list and args and isinstance(args[0], type) \
+                    and issubclass(args[0], BaseModel):
+                sub, key = args[0], key + "[]"  # a list of blocks: each item has these keys
             if sub is not None:
                 nested.append((key, sub))
                 continue
             if name == "rate" and prefix == "":
                 nested.append((key, None))
                 continue
-            default = info.get_default(call_default_factory=True)
-            rows.append(f"| `{key}` | `{default!r}` | {info.description or ''} |")
+            default = "required" if info.is_required() else f"`{info.get_default(call_default_factory=True)!r}`"
+            rows.append(f"| `{key}` | {default} | {info.description or ''} |")
         if rows:
             lines.extend([f"## `{prefix.rstrip('.') or 'top level'}`", "", "| key | default | meaning |",
                           "|---|---|---|", *rows, ""])

@@ -167,17 +167,42 @@ def envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
 
 
 def trace(ax, t: np.ndarray, y: np.ndarray, *, color: str, label: str | None = None,
-          lw: float = 0.8, alpha: float = 0.3, bins: int = ENVELOPE_BINS, **kw) -> None:
-    """Draw ``y(t)``: sample by sample when short, as a min/max envelope band when long."""
+          lw: float = 0.8, alpha: float = 0.3, bins: int = ENVELOPE_BINS, band: bool = False,
+          **kw) -> None:
+    """Draw ``y(t)`` without aliasing: sample by sample when short, else its min/max envelope.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        Where to draw.
+    t, y : ndarray
+        Full-rate data.
+    color, label, lw : optional
+        Line style.
+    alpha : float
+        Opacity of a band.
+    bins : int
+        Envelope groups (about the panel's width in pixels).
+    band : bool
+        Draw a long trace as a shaded band between the envelopes (for a fast oscillation
+        shown over a long span). Otherwise the envelope is one polyline through each group's
+        minimum and maximum in turn, as an oscilloscope does: a smooth signal reads as a
+        line, a fast one fills its range.
+    **kw
+        Passed to ``ax.plot``.
+    """
     y = finite(y)
     env = envelope(t, y, bins)
     if env is None:
         ax.plot(t, y, color=color, lw=lw, label=label, **kw)
         return
     tc, lo, hi = env
-    ax.fill_between(tc, lo, hi, color=color, alpha=alpha, lw=0, label=label)
-    ax.plot(tc, lo, color=color, lw=0.4, **kw)
-    ax.plot(tc, hi, color=color, lw=0.4, **kw)
+    if band:
+        ax.fill_between(tc, lo, hi, color=color, alpha=alpha, lw=0, label=label)
+        ax.plot(tc, lo, color=color, lw=0.4, **kw)
+        ax.plot(tc, hi, color=color, lw=0.4, **kw)
+        return
+    ax.plot(np.repeat(tc, 2), np.column_stack([lo, hi]).ravel(), color=color, lw=lw, label=label, **kw)
 
 
 def upper_envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
@@ -229,8 +254,9 @@ def note(fig: Figure, text: str) -> None:
     fig.text(0.005, 0.005, text, fontsize=8, color="0.35", ha="left", va="bottom")
 
 
-ENVELOPE_NOTE = ("Bands: minimum and maximum of the full-rate samples in each pixel column "
-                 "(no subsampling, so the 3 kHz orbit cannot alias); short spans drawn sample by sample.")
+ENVELOPE_NOTE = ("Long traces show the minimum and maximum of the full-rate samples in each pixel column "
+                 "(a band, or one line through both): no subsampling, so the 3 kHz orbit cannot alias. "
+                 "Short spans are drawn sample by sample.")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -253,8 +279,8 @@ def fig_states(d: RunData) -> Figure:
     for r, (true, est, scale, unit, sym) in enumerate(rows):
         a_full, a_zoom, a_err = axes[r]
         yt, ye = d.traces[true] * scale, d.traces[est] * scale
-        trace(a_full, t, yt, color=TRUE_COLOR, label="true")
-        trace(a_full, t, ye, color=EST_COLOR, label="estimated")
+        trace(a_full, t, yt, color=TRUE_COLOR, label="true", band=True)
+        trace(a_full, t, ye, color=EST_COLOR, label="estimated", band=True)
         a_full.set_ylabel(f"{sym} ({unit})")
         a_zoom.plot(t[zoom] * 1e3, yt[zoom], color=TRUE_COLOR, lw=1.2, label="true")
         a_zoom.plot(t[zoom] * 1e3, ye[zoom], color=EST_COLOR, lw=1.0, ls="--", marker=".",
@@ -321,12 +347,12 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     ax = axes[0]
     om_hat = np.degrees(d.traces["omega_hat"])
     guides(ax, labels=True)
-    trace(ax, t, om_hat, color=EST_COLOR, label=r"$\hat\Omega$")
+    trace(ax, t, om_hat, color=EST_COLOR, label=r"$\hat\Omega$", band=True)
     lp = _omega_lowpassed(d, om_hat)
     if lp is not None:
-        trace(ax, t, lp, color="saddlebrown", lw=1.0, alpha=0.6,
+        trace(ax, t, lp, color="saddlebrown", lw=1.0,
               label=rf"$\hat\Omega$ low-passed ({d.lpf_cutoff_hz:g} Hz, zero-phase)")
-    ax.plot(t, np.degrees(d.traces["omega"]), color=TRUE_COLOR, lw=1.2, label=r"true $\Omega$")
+    trace(ax, t, np.degrees(d.traces["omega"]), color=TRUE_COLOR, lw=1.2, label=r"true $\Omega$")
     std = d.metrics.get("omega_error_std_dps")
     ax.set_title(rf"$\Omega$: error std {pw[0]:g}-{pw[1]:g} s = {fmt(std)} deg/s "
                  f"(paper {fmt(d.reference.get('omega_error_std_dps'))})", fontsize=9)
@@ -522,10 +548,10 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
     comp = (meas - true_lagged)[s]
     unc = (meas - true)[s]
 
-    a_ang.plot(t, true[s], color=TRUE_COLOR, lw=1.6, label="true angle")
-    a_ang.plot(t, meas[s], color=EST_COLOR, lw=1.0, label=r"direct angle $-$LPF($\phi$)")
-    a_ang.plot(t - lag, meas[s], color=EST_COLOR, lw=0.8, ls="--",
-               label=f"direct angle shifted by the lag ({lag * 1e3:.2f} ms)")
+    trace(a_ang, t, true[s], color=TRUE_COLOR, lw=1.6, label="true angle")
+    trace(a_ang, t, meas[s], color=EST_COLOR, lw=1.0, label=r"direct angle $-$LPF($\phi$)")
+    trace(a_ang, t - lag, meas[s], color=EST_COLOR, lw=0.8, ls="--",
+          label=f"direct angle shifted by the lag ({lag * 1e3:.2f} ms)")
     a_ang.set_ylabel("angle (deg)")
     a_ang.set_title("direct angle measurement (offset removed over the window)", fontsize=9)
 
@@ -543,9 +569,9 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
     rate_int = finite(d.traces["angle_rate_integrated"])[s]
     first = rate_int[0] if rate_int.size else 0.0
     true0 = true[s][0] if t.size else 0.0
-    a_int.plot(t, true[s], color=TRUE_COLOR, lw=1.6, label="true angle")
-    a_int.plot(t, rate_int - first + true0, color=ALT_COLOR, lw=1.0,
-               label=rf"$\int\hat\Omega\,dt$ (from {t0:g} s)")
+    trace(a_int, t, true[s], color=TRUE_COLOR, lw=1.6, label="true angle")
+    trace(a_int, t, rate_int - first + true0, color=ALT_COLOR, lw=1.0,
+          label=rf"$\int\hat\Omega\,dt$ (from {t0:g} s)")
     a_int.set_ylabel("angle (deg)")
     a_int.set_title("integrating the estimated rate", fontsize=9)
     ierr = (rate_int - first) - (true[s] - true0)

@@ -83,6 +83,9 @@ SWEEP_FAMILIES: dict[str, tuple[str, tuple[str, ...]]] = {
     "states": ("State-estimation error", ("state_error_std.x_um", "state_error_std.y_um",
                                           "state_error_std.vx_um_s", "state_error_std.vy_um_s")),
 }
+AGG_NOTE = ("Metric cells: median [p5, p95] over the runs with status ok. Success rate: runs ok and "
+            "converged over runs that finished (ok or diverged). Every statistic of every metric "
+            "is in aggregates.csv.")
 TABLE_METRICS = ("angle_error_std_deg", "omega_error_std_dps", "rate_integration_error_max_deg",
                  "convergence_time_s", "param_rel_error.kxx", "param_rel_error.dxx")
 
@@ -320,12 +323,13 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def html_table(header: Sequence[str], rows: Sequence[Sequence[str]], cls: str = "") -> str:
-    """An HTML table, every cell escaped."""
-    head = "".join(f"<th>{html.escape(str(h))}</th>" for h in header)
+def html_table(header: Sequence[str] | None, rows: Sequence[Sequence[str]], cls: str = "") -> str:
+    """An HTML table, every cell escaped (no header row when ``header`` is None)."""
+    head = "" if header is None else (
+        "<thead><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr></thead>")
     body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>"
                    for row in rows)
-    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
+    return f'<table class="{cls}">{head}<tbody>{body}</tbody></table>'
 
 
 CSS = """
@@ -339,7 +343,7 @@ td:first-child,th:first-child{text-align:left}
 figure{margin:1.2em 0;padding:0}
 img{max-width:100%;height:auto;border:1px solid #ddd;box-sizing:border-box}
 figcaption{font-size:.9em;color:#333;max-width:1400px}.paper{color:#555;font-style:italic}
-.miss{color:#a00}
+.scroll{overflow-x:auto;max-width:100%}.scroll td{white-space:nowrap}
 """
 
 
@@ -449,7 +453,7 @@ def report_run(path: str | Path, out_dir: str | Path | None = None, fmt: str = "
     if fmt in ("html", "both"):
         body = [f"<h1>gyro report: {html.escape(sc.name)}</h1>",
                 f"<p>{html.escape(sc.description)}</p>" if sc.description else "",
-                html_table(("", ""), meta, "meta"), "<h2>Metrics</h2>",
+                html_table(None, meta, "meta"), "<h2>Metrics</h2>",
                 f"<p>Paper values: {html.escape(sc.reference.source or '(none)')}</p>",
                 html_table(header, rows), "<h2>Figures</h2>"]
         for name, png in rendered:
@@ -800,8 +804,7 @@ def report_sweep(folder: str | Path, out_dir: str | Path | None = None, fmt: str
     _write(out / "aggregates.csv", buf.getvalue(), rep.files)
 
     shown = [m for m in TABLE_METRICS if m in table.metrics]
-    header = [*table.keys, "runs", "ok", "success rate",
-              *(f"{m} median [p5, p95]" for m in shown)]
+    header = [*table.keys, "runs", "ok", "success rate", *shown]
     rows = []
     for row in agg:
         rows.append([*(row[k] for k in table.keys), str(row["runs"]), str(row["ok"]),
@@ -820,14 +823,13 @@ def report_sweep(folder: str | Path, out_dir: str | Path | None = None, fmt: str
             ("grid points", str(len(agg))), ("success", (f"status ok and converged; {int(table.success().sum())} "
                                                        f"of {len(table.rows)} ({int(ok.sum())} ok)"))]
     md = [f"# gyro report: sweep {folder.name}\n", *(f"- **{k}**: {v}" for k, v in meta), "",
-          "## Aggregates per grid point\n", markdown_table(header, rows),
-          "Statistics over the runs with status ok; every statistic of every metric is in aggregates.csv.\n",
+          "## Aggregates per grid point\n", AGG_NOTE + "\n", markdown_table(header, rows),
           "## Figures\n", *(f"- [{n}.png]({n}.png)" if fmt in ("png", "both") else f"- {n}" for n, _ in rendered)]
     _write(out / "summary.md", "\n".join(md) + "\n", rep.files)
     if fmt in ("html", "both"):
-        body = [f"<h1>gyro report: sweep {html.escape(folder.name)}</h1>", html_table(("", ""), meta, "meta"),
-                "<h2>Aggregates per grid point</h2>", html_table(header, rows),
-                "<p>Statistics over the runs with status ok; all statistics are in aggregates.csv.</p>",
+        body = [f"<h1>gyro report: sweep {html.escape(folder.name)}</h1>", html_table(None, meta, "meta"),
+                "<h2>Aggregates per grid point</h2>", f"<p>{html.escape(AGG_NOTE)}</p>",
+                f'<div class="scroll">{html_table(header, rows)}</div>',
                 "<h2>Figures</h2>"]
         body += [html_figure(n, png, f"<b>{html.escape(n)}</b>") for n, png in rendered]
         _write(out / "report.html", html_page(f"gyro report: sweep {folder.name}", "\n".join(body)), rep.files)

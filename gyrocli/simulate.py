@@ -14,8 +14,9 @@ import numpy as np
 
 from . import _core
 from . import _layout as L
-from .angle import CausalFilter, Unwrapper, dc_group_delay, lowpass, orbit_angle, zero_phase
-from .config import PARAMETERS, Scenario
+from .angle import (CausalFilter, Unwrapper, bandpass, dc_group_delay, group_delay_at, lowpass,
+                    orbit_angle, zero_phase)
+from .config import PARAMETERS, Scenario, plant_at
 from .metrics import PARAM_NAMES, WindowStats, finite_or_none
 from .signals import draw_noise, exogenous, noise_stream
 
@@ -80,6 +81,18 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     p[L.P_DT] = 1.0 / sim.sample_rate
     p[L.P_SUB] = float(sim.substeps)
     p[L.P_RUNAWAY] = sim.runaway_m
+    p[L.P_USE_TRUE] = float(scenario.controller.use_true_parameters)
+    p[L.P_CENTRIFUGAL] = float(pl.centrifugal)
+    p[L.P_ANGACC] = float(pl.angular_acceleration)
+    p[L.P_SAMPLED] = float(sim.mode == "sampled")
+    p[L.P_DELAY] = float(sim.delay_samples)
+    p[L.P_PREDICT] = float(sim.predict)
+    p[L.P_SINC] = float(sim.sinc_correction)
+    # An n-bit converter over +-FS has a step of 2 FS / 2^n.
+    if sim.dac_bits:
+        p[L.P_DAC_LSB], p[L.P_DAC_FS] = 2 * sim.dac_full_scale_n / 2.0**sim.dac_bits, sim.dac_full_scale_n
+    if sim.adc_bits:
+        p[L.P_ADC_LSB], p[L.P_ADC_FS] = 2 * sim.adc_full_scale / 2.0**sim.adc_bits, sim.adc_full_scale
 
     o = pl.orbit
     c, s = math.cos(math.radians(o.inclination_deg)), math.sin(math.radians(o.inclination_deg))
@@ -121,6 +134,7 @@ class RunResult:
     traces: dict[str, np.ndarray] = field(default_factory=dict)
     final_state: np.ndarray | None = None
     final_gamma: np.ndarray | None = None
+    extras: dict = field(default_factory=dict)  # curves that are not scalar metrics (Allan)
 
 
 class _Accumulators:
@@ -135,6 +149,12 @@ class _Accumulators:
         self.params = {k: WindowStats(*m.param_window, fs) for k in PARAM_NAMES}
         self.states = [WindowStats(*m.state_window, fs) for _ in range(4)]
         self.last_unconverged = -1  # the last sample at which a parameter was out of tolerance
+        # Angle bias across the first parameter event: mean error before and after it.
+        self.event_time = min((ev.time_s for ev in sc.plant.events), default=None)
+        if self.event_time is not None:
+            t_ev, t_end = self.event_time, sc.simulation.duration
+            self.before = WindowStats(max(0.0, t_ev - 0.1), t_ev, fs)
+            self.after = WindowStats(min(t_ev + 0.1, t_end), t_end, fs)
 
 
 def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
@@ -164,10 +184,17 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     w0 = 2 * math.pi * sc.controller.w0_hz
     p, state, gamma = kernel_inputs(sc)
     rng = noise_stream(sc.seed if seed is None else seed)
-    true_phys = {k: getattr(sc.plant, k) for k in PARAM_NAMES}
+    changes = _breakpoints(sc, n_total)
+    varying = sorted({ev.parameter for ev in sc.plant.events} | {d.parameter for d in sc.plant.drift})
 
     sos = lowpass(sc.angle.order, sc.angle.cutoff_hz, fs)
     lag = dc_group_delay(sos, fs)
+    if sc.angle.flow == "bandpass":
+        band = bandpass(sc.angle.bandpass_order, sc.controller.w0_hz, sc.angle.bandpass_half_width_hz, fs)
+        band_filters = [CausalFilter(band) for _ in range(4)]
+        # The band-pass delays the orbit's envelope by its group delay at w0: so does the angle.
+        lag += group_delay_at(band, sc.controller.w0_hz, fs)
+    allan = _AllanSeries(sc) if sc.metrics.allan else None
     delay = int(round(lag * fs)) if sc.angle.lag_compensation else 0
     unwrap, lpf = Unwrapper(), CausalFilter(sos)
     acc = _Accumulators(sc)
@@ -188,7 +215,10 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
 
     k0 = 0
     while k0 < n_total:
-        n = min(sim.chunk_steps, n_total - k0)
+        # A chunk ends at the next parameter change, so events hit their exact sample.
+        n = min(sim.chunk_steps, n_total - k0, next(c for c in changes if c > k0) - k0)
+        true_phys = plant_at(sc.plant.base(), sc.plant.events, sc.plant.drift, k0 * dt)
+        p[[L.P_M, L.P_KXX, L.P_KYY, L.P_KXY, L.P_DXX, L.P_DYY, L.P_DXY]] = [true_phys[k] for k in PARAMETERS]
         exo = exogenous(sc, k0, n)
         noise = draw_noise(rng, sc.noise.sigma, n)
         trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
@@ -198,7 +228,8 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         tr = trace[:done].T
 
         # Angles: eq. 11 on the estimates, unwrapped, low-passed; the rotation is -LPF(phi).
-        phi = unwrap(orbit_angle(tr[4], tr[5], tr[6], tr[7], w0))
+        states = tr[4:8] if sc.angle.flow == "lowpass" else [f(u) for f, u in zip(band_filters, tr[4:8])]
+        phi = unwrap(orbit_angle(*states, w0))
         measured = -lpf(phi)
         # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
         om = exo[:, 0]
@@ -229,10 +260,15 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
             lo = first + truth_tail.size - delay
             lagged = np.degrees(measured[first:] - shifted[lo: lo + done - first])
             acc.angle.add(k0 + first - delay, lagged)
+            if acc.event_time is not None:
+                acc.before.add(k0 + first - delay, lagged)
+                acc.after.add(k0 + first - delay, lagged)
             truth_tail = shifted[-delay:]
         else:
             acc.angle.add(k0, err)
         acc.angle_unc.add(k0, err)
+        if allan is not None:
+            allan.add(k0, measured - truth, omega_hat - omega_true)
         acc.rate_int.add(k0, np.degrees(rate_int - truth))
         w = acc.omega.slice(k0, done)
         acc.omega.add(k0 + w.start, np.degrees(omega_hat[w] - omega_true[w]))
@@ -267,6 +303,8 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
             _keep(kept, "measured", np.degrees(measured[rows]))
             _keep(kept, "truth", np.degrees(truth[rows]))
             _keep(kept, "rate_int", np.degrees(rate_int[rows]))
+            for k in varying:
+                _keep(kept, f"true_{k}", np.full(len(range(0, done, dec)), true_phys[k]))
 
         steps = k0 + done
         if progress is not None:
@@ -306,13 +344,102 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         "kernel_seconds": kernel_seconds,
         "wall_seconds": 0.0,
     }
+    if acc.event_time is not None:
+        # The lag-compensated error's mean 0-0.1 s after the event minus its mean before it.
+        metrics["event_angle_bias_deg"] = finite_or_none(acc.after.mean - acc.before.mean
+                                                         if acc.after.n and acc.before.n else math.nan)
+    extras = {}
+    if allan is not None:
+        extras["allan"] = allan.deviations()
+        metrics["allan"] = _allan_summary(extras["allan"])
+    if sc.metrics.attribution and status == "ok":
+        metrics["attribution"] = _attribution(sc, seed, metrics["angle_error_std_deg"])
     # The angle offset (the initial inclination) is arbitrary: the stored measured angle is
     # shifted so that its mean error over the window is zero, as the metrics assume.
     traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0) if dec else {}
     result = RunResult(sc, status, int(steps), metrics,
-                       traces.pop("time", np.zeros(0)), traces, state.copy(), gamma.copy())
+                       traces.pop("time", np.zeros(0)), traces, state.copy(), gamma.copy(), extras)
     result.metrics["wall_seconds"] = time.perf_counter() - wall0
     return result
+
+
+def _attribution(sc: Scenario, seed, total: float | None) -> dict:
+    """Split the angle error: the same run with the true parameters in the controller keeps
+    only the state-estimation part (the paper's section 6 side experiment); the rest, in
+    quadrature, is the part the parameter errors cause."""
+    ideal_sc = sc.model_copy(deep=True)
+    ideal_sc.controller.use_true_parameters = True
+    ideal_sc.metrics.attribution = False
+    ideal_sc.metrics.allan = False
+    ideal_sc.output.traces = False
+    ideal = run(ideal_sc, seed=seed).metrics["angle_error_std_deg"]
+    part = None
+    if total is not None and ideal is not None:
+        part = math.sqrt(max(total * total - ideal * ideal, 0.0))
+    return {"ideal_compensation_angle_error_std_deg": ideal, "parameter_part_deg": part,
+            "state_part_deg": ideal}
+
+
+def _allan_summary(curves: dict) -> dict:
+    """The scalars of the Allan curves: the minimum (bias instability) and where it is."""
+    out = {}
+    for name in ("angle", "rate"):
+        if name in curves and curves[name]["adev"]:
+            dev = np.asarray(curves[name]["adev"])
+            i = int(np.nanargmin(dev))
+            out[f"{name}_min_adev_dps"] = float(dev[i])
+            out[f"{name}_min_tau_s"] = float(curves[name]["tau_s"][i])
+            out[f"{name}_adev_first_dps"] = float(dev[0])
+    return out
+
+
+def _breakpoints(sc: Scenario, n_total: int) -> list[int]:
+    """Sample indices where a true parameter changes (events, drift updates), then the end."""
+    fs = sc.simulation.sample_rate
+    points = {int(round(ev.time_s * fs)) for ev in sc.plant.events}
+    if sc.plant.drift:
+        step = max(1, int(round(sc.plant.drift_update_s * fs)))
+        start = min(int(round(d.start_s * fs)) for d in sc.plant.drift)
+        points.update(range(start, n_total, step))
+    return sorted(k for k in points if 0 < k < n_total) + [n_total]
+
+
+class _AllanSeries:
+    """Block means of the angle and rate errors over the angle window, for the Allan deviation."""
+
+    def __init__(self, sc: Scenario) -> None:
+        fs = sc.simulation.sample_rate
+        self.block = max(1, int(round(fs / sc.metrics.allan_rate_hz)))
+        self.rate_hz = fs / self.block
+        self.window = WindowStats(*sc.metrics.angle_window, fs)
+        self.pending: list[np.ndarray] = [np.zeros((2, 0))]
+        self.means: list[np.ndarray] = []
+
+    def add(self, k0: int, angle_err: np.ndarray, rate_err: np.ndarray) -> None:
+        w = self.window.slice(k0, angle_err.size)
+        data = np.concatenate([self.pending[0], np.stack([angle_err[w], rate_err[w]])], axis=1)
+        full = data.shape[1] // self.block * self.block
+        if full:
+            self.means.append(data[:, :full].reshape(2, -1, self.block).mean(axis=2))
+        self.pending = [data[:, full:]]
+
+    def deviations(self) -> dict:
+        """Overlapping ADEV with 1-sigma bounds (allantools), angle in deg, rate in deg/s."""
+        import allantools
+
+        if not self.means:
+            return {}
+        series = np.degrees(np.concatenate(self.means, axis=1))
+        out = {"rate_hz": self.rate_hz}
+        # The angle error is a phase-like record (integral of a rate error): its ADEV is
+        # taken as "phase" data; the rate error is "frequency" data.
+        for name, data, kind in (("angle", series[0], "phase"), ("rate", series[1], "freq")):
+            if data.size < 8:
+                continue
+            taus, dev, err, count = allantools.oadev(data, rate=self.rate_hz, data_type=kind, taus="octave")
+            out[name] = {"tau_s": taus.tolist(), "adev": dev.tolist(), "err": err.tolist(),
+                         "n": [int(c) for c in count]}
+        return out
 
 
 def _relative(estimate: np.ndarray, true: float) -> np.ndarray:

@@ -19,7 +19,7 @@ import hashlib
 import json
 import os
 import platform
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -110,6 +110,22 @@ def write_run(path: str | Path, result, seed: int | None = None) -> Path:
                 ds.attrs["units"] = units
                 ds.attrs["long_name"] = long_name
                 ds.dims[0].attach_scale(tds)
+            for k in ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"):
+                if f"true_{k}" in result.traces and "parameters" in wanted:
+                    ds = f.create_dataset(f"true_{k}", data=result.traces[f"true_{k}"], compression=comp)
+                    ds.attrs["units"] = "SI"
+                    ds.attrs["long_name"] = f"true {k} (changed by events or drift)"
+                    ds.dims[0].attach_scale(tds)
+            curves = getattr(result, "extras", {}).get("allan", {})
+            if curves:
+                ag = f.create_group("allan")
+                ag.attrs["rate_hz"] = curves["rate_hz"]
+                for name in ("angle", "rate"):
+                    if name in curves:
+                        g = ag.create_group(name)
+                        for key in ("tau_s", "adev", "err", "n"):
+                            g.create_dataset(key, data=np.asarray(curves[name][key]))
+                        g["adev"].attrs["units"] = "deg/s"
             mg = f.create_group("metrics")
             for key, value in flatten(result.metrics).items():
                 mg.attrs[key] = _attr(value)
@@ -134,6 +150,7 @@ class RunFile:
     time: np.ndarray
     traces: dict[str, np.ndarray]
     attrs: dict
+    extras: dict = field(default_factory=dict)
 
 
 def is_complete(path: str | Path) -> bool:
@@ -171,6 +188,11 @@ def read_run(path: str | Path, signals: tuple[str, ...] | None = None) -> RunFil
     with _open(path) as f:
         scenario = build_scenario(yaml.safe_load(f.attrs["scenario_yaml"]), str(path))
         names = [n for n in f if n not in ("time", "metrics") and isinstance(f[n], h5py.Dataset)]
+        extras = {}
+        if "allan" in f:
+            extras["allan"] = {"rate_hz": float(f["allan"].attrs["rate_hz"])}
+            for name in f["allan"]:
+                extras["allan"][name] = {k: f["allan"][name][k][()] for k in f["allan"][name]}
         if signals is not None:
             missing = [s for s in signals if s not in f]
             if missing:
@@ -179,4 +201,4 @@ def read_run(path: str | Path, signals: tuple[str, ...] | None = None) -> RunFil
         traces = {n: f[n][()] for n in names}
         return RunFile(path, scenario, str(f.attrs["status"]), int(f.attrs["seed"]),
                        json.loads(f.attrs["metrics_json"]), f["time"][()], traces,
-                       {k: f.attrs[k] for k in f.attrs})
+                       {k: f.attrs[k] for k in f.attrs}, extras)

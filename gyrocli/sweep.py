@@ -26,7 +26,7 @@ numbers), so grid points differ by their grid values only.
 
 Output folder layout::
 
-    sweep.json        the expanded sweep: every run's seed, overrides, file and scenario hash
+    sweep.json        the expanded sweep: every run's seed, overrides and file
     runs/pN-sK.h5     one run file per run (``gyrocli.store`` layout; traces off by default)
     summary.csv/.h5   one row per run: run, point, seed, file, status, overrides, metrics
     aggregates.json/.csv  per grid point: counts, success rate, and per metric median,
@@ -229,8 +229,6 @@ class RunSpec:
         The resolved scenario (``Scenario.model_dump(mode="json")``).
     file : str
         The run file, relative to the output folder.
-    sha256 : str
-        Hash of the resolved scenario's YAML, as the run file stores it.
     """
 
     index: int
@@ -240,7 +238,11 @@ class RunSpec:
     overrides: dict
     scenario: dict
     file: str
-    sha256: str
+
+    def sha256(self) -> str:
+        """Hash of the resolved scenario's YAML, as its run file stores it."""
+        text = scenario_yaml(build_scenario(self.scenario, self.file))
+        return hashlib.sha256(text.encode()).hexdigest()
 
 
 @dataclass
@@ -416,12 +418,10 @@ def load_sweep(path: str | Path) -> Sweep:
                      for key, d in spec.random.items()}
             source = f"{path}: seed {seed}, {_label({**point, **draws})}" if draws else where
             sc = _resolve(apply_overrides(raw_pt, {**draws, "seed": seed}), base_dir, source)
-            text = scenario_yaml(sc)
             runs.append(RunSpec(
                 index=len(runs), point=ip, seed_index=js, seed=seed,
                 overrides={**point, **draws}, scenario=sc.model_dump(mode="json"),
-                file=f"{RUNS_DIR}/p{ip:0{wp}d}-s{js:0{ws}d}.h5",
-                sha256=hashlib.sha256(text.encode()).hexdigest()))
+                file=f"{RUNS_DIR}/p{ip:0{wp}d}-s{js:0{ws}d}.h5"))
     return Sweep(path, spec, base, spec.name or path.stem, points, seeds, runs)
 
 
@@ -637,7 +637,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     total, done = len(sweep.runs), 0
     for rs in sweep.runs:
         path = (out / rs.file).resolve()
-        if resume and is_complete(path) and _stored_sha(path) == rs.sha256:
+        if resume and is_complete(path) and _stored_sha(path) == rs.sha256():
             metrics = read_metrics(path)
             rec = _record(rs, out, metrics["status"], metrics, None, math.nan, resumed=True)
             records[rs.index] = rec
@@ -728,7 +728,7 @@ def manifest(sweep: Sweep) -> dict:
         "spec": sweep.spec.model_dump(mode="json", by_alias=True, exclude_none=True),
         "seeds": sweep.seeds, "points": sweep.points,
         "runs": [{"run": r.index, "point": r.point, "seed": r.seed, "overrides": r.overrides,
-                  "file": r.file, "scenario_sha256": r.sha256} for r in sweep.runs],
+                  "file": r.file} for r in sweep.runs],
     }
 
 
