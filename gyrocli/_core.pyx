@@ -227,10 +227,10 @@ cdef inline void rhs(const Params* P, const double* X, double om, double omdot, 
         dX[3] = dX[3] - omdot * X[0]
 
     # Innovation: measured minus estimated velocity (or position), noise held per sample. In
-    # sampled mode (nx, ny) is the whole held ADC sample.
+    # sampled mode (nx, ny) is the innovation of the sample instant, held like the ADC reading.
     if P.sampled:
-        ex = nx - (X[4] if P.meas_pos else X[6])
-        ey = ny - (X[5] if P.meas_pos else X[7])
+        ex = nx
+        ey = ny
     elif P.meas_pos:
         ex = X[0] + nx - X[4]
         ey = X[1] + ny - X[5]
@@ -428,8 +428,9 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
                 # ADC: the reading is converted and held; the DAC gets this sample's u.
                 zx = quantize(zx, P.adc_lsb, P.adc_fs)
                 zy = quantize(zy, P.adc_lsb, P.adc_fs)
-                nx = zx
-                ny = zy
+                # A digital observer compares the reading with its estimate at the same instant.
+                nx = zx - (X[4] if P.meas_pos else X[6])
+                ny = zy - (X[5] if P.meas_pos else X[7])
                 sample_control(&P, X, e[1], e[2])
             else:
                 nx = noise[k, 0]
