@@ -14,6 +14,8 @@ from typing import Annotated, Any, Literal, Optional, Union
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from .ekf import EkfSettings
+
 PARAMETERS = ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy")
 
 
@@ -179,7 +181,9 @@ THETA_KEYS = Literal["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_
 
 
 class Observer(_Block):
-    kind: Literal["lyapunov"] = Field("lyapunov", description="observer: lyapunov (the paper's)")
+    kind: Literal["lyapunov", "ekf"] = Field(
+        "lyapunov", description="observer: lyapunov (the paper's) or ekf (extended Kalman filter, fading memory)")
+    ekf: EkfSettings = Field(default_factory=EkfSettings, description="settings of the EKF (kind: ekf)")
     initial_error: Union[float, ParamMap] = Field(
         0.2, description="relative error of the initial parameter estimates: one number or per parameter")
     initial_omega_dps: float = Field(0.0, description="initial rate estimate (deg/s)")
