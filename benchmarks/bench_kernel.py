@@ -12,9 +12,18 @@ Three implementations of the same sample step (``docs/kernel.md``) run the paper
   run on the same number of samples (best of ``--repeats``);
 * ``tests/reference_stepper.py`` on ``--ref-steps`` samples (it takes ~0.2 ms a sample).
 
-The paper's estimates start 20 % off, and with them the loop outgrows the 1 mm runaway limit
-after ~3200 samples, far short of a benchmark's length. So the estimates start ``--offset``
-(default 5 %) off instead: the arithmetic per sample is the same, and the run completes.
+The default case, ``augmented``, is the paper's with the scenario's default tuning
+(``gyrocli/config.py``): Omega scale 1 rad/s, Gamma0 = diag(1, 1e-6 x7), Q = [1e4, 1e-3 x7]
+fading with P_QDECAY = 0.1 s, W = 1/(sigma^2 dt) = 5e14, the filtered direction on the
+augmented error. It starts from the paper's 20 % initial errors (``--offset 1.2``) and runs the
+full 200k samples without diverging. The other cases keep the earlier tuning (Omega scale 1000
+rad/s, Gamma0 = 1e-3 I, Q on Omega only, W = 1e4, no augmented error, no fading); from 20 %
+off, ``ls-filtered`` and ``position`` outgrow the 1 mm runaway limit after ~3200 samples, so
+give them ``--offset 1.05`` (the arithmetic per sample is the same).
+
+Before timing, the C loop is checked against the kernel: both run ``--check-steps`` samples
+on the same inputs (the C program's splitmix64 noise is reproduced here) and the largest
+difference of the final state and Gamma, relative to each entry's scale, is printed.
 
 Only NumPy and the standard library are used.
 """
@@ -38,12 +47,14 @@ ROOT = Path(__file__).resolve().parents[1]
 C_SOURCE = ROOT / "benchmarks" / "step_ref.c"
 REFERENCE = ROOT / "tests" / "reference_stepper.py"
 
-# name -> (gain_ls, filtered, meas_pos); the same names step_ref.c takes with -c.
+# name -> (gain_ls, filtered, meas_pos, defaults); the same names step_ref.c takes with -c.
+# defaults = 1: the scenario's default tuning with P_AUG = 1; 0: the earlier tuning.
 CASES = {
-    "paper": (0, 0, 0),
-    "ls": (1, 0, 0),
-    "ls-filtered": (1, 1, 0),
-    "position": (1, 1, 1),
+    "augmented": (1, 1, 0, 1),
+    "paper": (0, 0, 0, 0),
+    "ls": (1, 0, 0, 0),
+    "ls-filtered": (1, 1, 0, 0),
+    "position": (1, 1, 1, 0),
 }
 
 
@@ -57,7 +68,34 @@ def load_reference():
     return module
 
 
-def make_case(lay, n, sub, case, offset, seed=2011):
+def splitmix_noise(n, noise_sd, seed=2011):
+    """The C program's measurement noise: splitmix64, uniform on [-sqrt3, sqrt3) sigma.
+
+    Parameters
+    ----------
+    n : int
+        Samples.
+    noise_sd : float
+        Standard deviation.
+    seed : int, optional
+        Initial splitmix64 state.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape (n, 2), in the order ``step_ref.c`` fills its noise array.
+    """
+    with np.errstate(over="ignore"):  # uint64 arithmetic wraps, as in C
+        z = np.uint64(seed) + np.arange(1, 2 * n + 1, dtype=np.uint64) * np.uint64(
+            0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    u = (z >> np.uint64(11)).astype(np.float64) * 2.0**-53
+    return (noise_sd * math.sqrt(3.0) * (2.0 * u - 1.0)).reshape(n, 2)
+
+
+def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
     """Paper's inputs for ``n`` samples, as in tests/test_kernel_reference.py.
 
     Parameters
@@ -71,14 +109,16 @@ def make_case(lay, n, sub, case, offset, seed=2011):
     offset : float
         Initial estimates are ``offset`` times the true values (Omega's estimate is 0).
     seed : int, optional
-        Seed of the Gaussian measurement noise.
+        Seed of the measurement noise.
+    noise : {"gauss", "splitmix"}, optional
+        NumPy's Gaussian noise, or the C program's (:func:`splitmix_noise`).
 
     Returns
     -------
     p, exo, noise, state, gamma : numpy.ndarray
         Fresh arrays in the kernel's layout.
     """
-    gain_ls, filtered, meas_pos = CASES[case]
+    gain_ls, filtered, meas_pos, defaults = CASES[case]
     m, kxx, kyy, kxy, dxx, dyy, dxy = 1.8e-7, 63.96, 95.92, 12.78, 3.6e-6, 4.5e-6, 3.6e-7
     w0, dt = 2.0 * math.pi * 3200.0, 5e-6
     truth = np.array([0.0, kxx / m, kyy / m, kxy / m, dxx / m, dyy / m, dxy / m, 1.0 / m])
@@ -90,10 +130,19 @@ def make_case(lay, n, sub, case, offset, seed=2011):
     gains = (2e4, 2e4, 1e8, 1e8) if meas_pos else (0.0, 0.0, 1e4, 1e4)
     p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = gains
     p[lay.P_MEAS_POS] = meas_pos
-    p[lay.P_S:lay.P_S + 8] = np.r_[1000.0, truth[1:]]
+    noise_sd = 1e-9 if meas_pos else 20e-6
+    p[lay.P_S:lay.P_S + 8] = np.r_[1.0 if defaults else 1000.0, truth[1:]]
     p[lay.P_MASK:lay.P_MASK + 8] = 1.0
-    p[lay.P_Q] = 1e-2
-    p[lay.P_WX] = p[lay.P_WY] = 1e4
+    if defaults:
+        p[lay.P_Q:lay.P_Q + 8] = np.r_[1e4, np.full(7, 1e-3)]
+        p[lay.P_WX] = p[lay.P_WY] = 1.0 / (noise_sd**2 * dt)
+        p[lay.P_AUG] = 1.0
+        p[lay.P_QDECAY] = 0.1
+        gamma = np.diag(np.r_[1.0, np.full(7, 1e-6)]).ravel()
+    else:
+        p[lay.P_Q] = 1e-2
+        p[lay.P_WX] = p[lay.P_WY] = 1e4
+        gamma = (1e-3 * np.eye(8)).ravel()
     p[lay.P_GAIN_LS] = gain_ls
     p[lay.P_FILTERED] = filtered
     p[lay.P_DT] = dt
@@ -104,14 +153,15 @@ def make_case(lay, n, sub, case, offset, seed=2011):
     exo = np.empty((t.size, 3))
     exo[:, 0] = math.radians(200.0) * np.sin(2.0 * math.pi * 10.0 * t)
     exo[:, 1] = exo[:, 2] = 7.27e-6 * np.sin(2.0 * math.pi * 500.0 * t)
-    noise_sd = 1e-9 if meas_pos else 20e-6
-    noise = noise_sd * np.random.default_rng(seed).standard_normal((n, 2))
+    if noise == "splitmix":
+        noise = splitmix_noise(n, noise_sd, seed)
+    else:
+        noise = noise_sd * np.random.default_rng(seed).standard_normal((n, 2))
 
-    state = np.zeros(lay.NS)
+    state = np.zeros(lay.NS)  # xi and the clock start at 0
     state[0:4] = (1e-6, 0.0, 0.0, 0.3e-6 * w0)
     state[4:8] = (0.0, 0.0, state[2], state[3])
     state[lay.S_THETA] = offset * truth
-    gamma = (1e-3 * np.eye(8)).ravel()
     return p, exo, noise, state, gamma
 
 
@@ -138,26 +188,69 @@ def time_reference(ref, inputs):
     return time.perf_counter() - t0, status, steps
 
 
-def time_c(steps, sub, case, offset, repeats):
-    """Compile step_ref.c with gcc -O3 and return best (ns/step, status, steps), or a reason."""
+def compile_c(tmp):
+    """Compile step_ref.c with gcc -O3 into ``tmp``; return the executable, or a reason."""
     gcc = shutil.which("gcc")
     if gcc is None:
         return "gcc not found"
-    with tempfile.TemporaryDirectory() as tmp:
-        exe = Path(tmp) / "step_ref"
-        # Plain -O3, the flags meson.build gives the kernel, so the comparison is like for like.
-        subprocess.run([gcc, "-O3", "-std=c11", "-o", str(exe), str(C_SOURCE), "-lm"],
-                       check=True)
-        best = None
-        for _ in range(repeats):
-            out = subprocess.run(
-                [str(exe), "-n", str(steps), "-s", str(sub), "-c", case, "-e", repr(offset)],
-                check=True, capture_output=True, text=True).stdout
-            fields = dict(re.findall(r"(\w+)=(\S+)", out))
-            run = (float(fields["ns_per_step"]), int(fields["status"]), int(fields["steps"]))
-            if best is None or run[0] < best[0]:
-                best = run
+    exe = Path(tmp) / "step_ref"
+    # Plain -O3, the flags meson.build gives the kernel, so the comparison is like for like.
+    subprocess.run([gcc, "-O3", "-std=c11", "-o", str(exe), str(C_SOURCE), "-lm"], check=True)
+    return exe
+
+
+def run_c(exe, steps, sub, case, offset, dump=False):
+    """One run of the C program; returns (fields of its first line, state, gamma or None)."""
+    cmd = [str(exe), "-n", str(steps), "-s", str(sub), "-c", case, "-e", repr(offset)]
+    out = subprocess.run(cmd + (["-d"] if dump else []), check=True, capture_output=True,
+                         text=True).stdout
+    fields = dict(re.findall(r"(\w+)=(\S+)", out.splitlines()[0]))
+    state = np.array([float(v) for v in re.findall(r"^state \d+ (\S+)$", out, re.MULTILINE)])
+    gamma = np.array([float(v) for v in re.findall(r"^gamma \d+ (\S+)$", out, re.MULTILINE)])
+    return fields, state, gamma
+
+
+def time_c(exe, steps, sub, case, offset, repeats):
+    """Best of ``repeats`` runs of the C program: (ns/step, status, steps)."""
+    best = None
+    for _ in range(repeats):
+        fields = run_c(exe, steps, sub, case, offset)[0]
+        run = (float(fields["ns_per_step"]), int(fields["status"]), int(fields["steps"]))
+        if best is None or run[0] < best[0]:
+            best = run
     return best
+
+
+def check_c(exe, core, lay, steps, sub, case, offset):
+    """Largest difference of C and kernel final state and Gamma after ``steps`` samples.
+
+    Each state entry is compared relative to its magnitude (x/y pairs share one), Gamma's
+    entries relative to sqrt(G_ii G_jj). Returns (max relative difference, C status, kernel
+    status), or the reason it was skipped.
+    """
+    fields, c_state, c_gamma = run_c(exe, steps, sub, case, offset, dump=True)
+    if c_state.size != lay.NS:
+        return f"skipped: the C loop has {c_state.size} states, gyrocli/_layout.py {lay.NS}"
+    p, exo, noise, state, gamma = make_case(lay, steps, sub, case, offset, noise="splitmix")
+    k_status, _, _ = core.simulate(p, exo, noise, state, gamma, np.empty((0, lay.NT)), 1)
+    pair = np.repeat(np.abs(state[:lay.S_CLOCK]).reshape(-1, 2).max(axis=1), 2)  # x/y pairs
+    scale = np.r_[pair, abs(state[lay.S_CLOCK])]
+    scale[lay.S_THETA] = np.abs(state[lay.S_THETA])
+    d = np.sqrt(np.abs(np.diag(gamma.reshape(8, 8))))
+    return (max(_rel_diff(c_state, state, scale), _rel_diff(c_gamma, gamma, np.outer(d, d))),
+            int(fields["status"]), k_status)
+
+
+def _rel_diff(actual, desired, scale):
+    """max |actual - desired| / scale; entries equal (also both NaN) count 0, a lone NaN inf."""
+    actual, desired, scale = (np.asarray(a, dtype=float).ravel() for a in (actual, desired, scale))
+    if actual.shape != desired.shape:
+        return math.inf
+    same = (actual == desired) | (np.isnan(actual) & np.isnan(desired))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.abs(actual - desired) / scale
+    rel = np.where(same, 0.0, np.where(np.isfinite(rel), rel, math.inf))
+    return float(rel.max(initial=0.0))
 
 
 def main(argv=None):
@@ -172,10 +265,12 @@ def main(argv=None):
     ap.add_argument("--steps", type=int, default=200_000, help="samples for kernel and C")
     ap.add_argument("--ref-steps", type=int, default=2000, help="samples for NumPy reference")
     ap.add_argument("--sub", type=int, default=1, help="RK4 sub-steps per sample")
-    ap.add_argument("--case", choices=list(CASES), default="ls-filtered")
-    ap.add_argument("--offset", type=float, default=1.05,
-                    help="initial estimates / true values (paper: 1.2, diverges early)")
+    ap.add_argument("--case", choices=list(CASES), default="augmented")
+    ap.add_argument("--offset", type=float, default=1.2,
+                    help="initial estimates / true values (the paper's 1.2)")
     ap.add_argument("--repeats", type=int, default=3, help="best of this many runs")
+    ap.add_argument("--check-steps", type=int, default=5000,
+                    help="samples of the C-against-kernel check (0: skip)")
     args = ap.parse_args(argv)
 
     ref = load_reference()
@@ -193,15 +288,25 @@ def main(argv=None):
             k, w, status, steps = time_kernel(core, lay, inputs, record, args.repeats)
             rows.append((label, 1e9 * k / steps, 1e9 * w / steps, status, steps))
 
-    c = time_c(args.steps, args.sub, args.case, args.offset, args.repeats)
-    if isinstance(c, str):
-        print(f"C baseline skipped: {c}", file=sys.stderr)
-    else:
-        rows.append(("C, gcc -O3", c[0], None, c[1], c[2]))
+    check = None
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = compile_c(tmp)
+        if isinstance(exe, str):
+            print(f"C baseline skipped: {exe}", file=sys.stderr)
+        else:
+            if core is not None and args.check_steps > 0:
+                check = check_c(exe, core, lay, args.check_steps, args.sub, args.case,
+                                args.offset)
+            c = time_c(exe, args.steps, args.sub, args.case, args.offset, args.repeats)
+            rows.append(("C, gcc -O3", c[0], None, c[1], c[2]))
 
     inputs = make_case(lay, args.ref_steps, args.sub, args.case, args.offset)
-    w, status, steps = time_reference(ref, inputs)
-    rows.append(("NumPy reference", 1e9 * w / steps, None, status, steps))
+    try:
+        w, status, steps = time_reference(ref, inputs)
+    except RuntimeError as exc:  # a kernel layout the spec does not describe
+        print(f"NumPy reference skipped: {exc}", file=sys.stderr)
+    else:
+        rows.append(("NumPy reference", 1e9 * w / steps, None, status, steps))
 
     print(f"case {args.case}, sub {args.sub}, estimates x{args.offset} at start, "
           f"best of {args.repeats} (reference: one run)")
@@ -214,12 +319,17 @@ def main(argv=None):
             print(f"  warning: {label} stopped early (status {status}); lower --offset",
                   file=sys.stderr)
 
+    if isinstance(check, str):
+        print(f"C vs kernel check {check}")
+    elif check is not None:
+        print(f"C vs kernel after {args.check_steps} samples (same inputs): max relative "
+              f"difference {check[0]:.1e}, status C {check[1]} / kernel {check[2]}")
     by = {label: ns for label, ns, *_ in rows}
     if "C, gcc -O3" in by:
         for label in ("kernel, no trace", "kernel, full trace"):
             if label in by:
                 print(f"{label} / C: {by[label] / by['C, gcc -O3']:.2f}")
-    if "kernel, no trace" in by:
+    if "kernel, no trace" in by and "NumPy reference" in by:
         print(f"NumPy reference / kernel, no trace: "
               f"{by['NumPy reference'] / by['kernel, no trace']:.0f}")
 

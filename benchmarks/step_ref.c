@@ -1,8 +1,10 @@
 /*
  * step_ref.c -- plain C baseline of the gyrocli simulation kernel (docs/kernel.md).
  *
- * The same sample step as gyrocli/_core.pyx: an optional least-squares update of Gamma,
- * then `sub` classical RK4 sub-steps of the 48-state right-hand side, then the divergence
+ * The same sample step as gyrocli/_core.pyx: an optional least-squares update of Gamma (with
+ * the process noise on entries 1..7 fading as exp(-clock/P_QDECAY)), then `sub` classical RK4
+ * sub-steps of the 53-state right-hand side (plant, observer, estimates, the eight regressor
+ * filters, the augmented-error filter xi and the clock), then clock += dt and the divergence
  * check. It exists to tell how far the Cython kernel is from straightforward C compiled with
  * -O3, so it is written the obvious way: small loops, no hand vectorisation.
  *
@@ -13,8 +15,12 @@
  * Build and run:
  *     gcc -O3 -o step_ref step_ref.c -lm
  *     ./step_ref [-n STEPS] [-s SUB] [-c CASE] [-e OFFSET] [-d]
- * CASE is paper, ls, ls-filtered (default) or position; the initial estimates are OFFSET times
- * the true values (default 1.2, the paper's; Omega's estimate starts at 0). Prints one line
+ * CASE is augmented (default: the scenario's defaults, gyrocli/config.py: Omega scale 1 rad/s,
+ * Gamma0 = diag(1, 1e-6 x7), Q = [1e4, 1e-3 x7] fading with P_QDECAY = 0.1 s, W = 1/(sigma^2
+ * dt), filtered direction on the augmented error), or one of the earlier tuning's cases
+ * (Omega scale 1000 rad/s, Gamma0 = 1e-3 I, Q on Omega only, W = 1e4, no augmented error, no
+ * fading): paper, ls, ls-filtered, position. The initial estimates are OFFSET times the true
+ * values (default 1.2, the paper's; Omega's estimate starts at 0). Prints one line
  *     ns_per_step=... steps=... status=... checksum=...
  * and with -d also the final state and Gamma (%.17g), which the Python side can compare with
  * the reference stepper.
@@ -27,9 +33,12 @@
 #include <string.h>
 #include <time.h>
 
-#define NS 48
+#define NS 53
 #define NTH 8
 #define NG 64
+#define S_AUG 48   /* xi: epx, epy, evx, evy of the augmented-error filter */
+#define S_CLOCK 52 /* time since the start of the run, advanced once per sample */
+#define NCHECK 48  /* states the divergence check looks at (docs/kernel.md, step 4) */
 
 enum { STATUS_OK = 0, STATUS_NONFINITE = 1, STATUS_RUNAWAY = 2 };
 
@@ -40,11 +49,29 @@ typedef struct {
     int meas_pos;
     double s[NTH], mask[NTH], q[NTH];
     double wx, wy;
-    int gain_ls, filtered;
+    int gain_ls, filtered, aug;
+    double qdecay;
     double dt;
     int sub;
     double runaway;
 } params;
+
+/* One copy of the observer's error dynamics (e4 = epx, epy, evx, evy) driven by (fx, fy):
+ * writes its derivative to d4 and its output (what the innovation would show) to out. */
+static void error_filter(const params *P, const double *th, const double *e4, double fx,
+                         double fy, double *d4, double *outx, double *outy)
+{
+    const double epx = e4[0], epy = e4[1], evx = e4[2], evy = e4[3];
+    const double ox = P->meas_pos ? epx : evx, oy = P->meas_pos ? epy : evy;
+    d4[0] = evx - P->g1x * ox;
+    d4[1] = evy - P->g1y * oy;
+    d4[2] = -th[1] * epx - th[3] * epy - th[4] * evx - th[6] * evy + 2.0 * th[0] * evy
+            - P->g2x * ox + fx;
+    d4[3] = -th[3] * epx - th[2] * epy - th[6] * evx - th[5] * evy - 2.0 * th[0] * evx
+            - P->g2y * oy + fy;
+    *outx = ox;
+    *outy = oy;
+}
 
 /* dX = f(X, Omega, bx, by, nx, ny; Gamma) */
 static void rhs(const params *P, const double *X, double omega, double bx, double by,
@@ -66,7 +93,7 @@ static void rhs(const params *P, const double *X, double omega, double bx, doubl
     dX[2] = (ux - P->dxx * vx - P->dxy * vy - P->kxx * x - P->kxy * y) / P->m + 2.0 * omega * vy;
     dX[3] = (uy - P->dxy * vx - P->dyy * vy - P->kxy * x - P->kyy * y) / P->m - 2.0 * omega * vx;
 
-    /* innovation */
+    /* innovation (the observer uses it raw) */
     double ex, ey;
     if (P->meas_pos) {
         ex = x + nx - xh;
@@ -88,24 +115,35 @@ static void rhs(const params *P, const double *X, double omega, double bx, doubl
     const double phix[NTH] = {2.0 * vyh, -xh, 0.0, -yh, -vxh, 0.0, -vyh, ux};
     const double phiy[NTH] = {-2.0 * vxh, 0.0, -yh, -xh, 0.0, -vyh, -vxh, uy};
 
-    /* regressor filters and the update direction r */
-    double r[NTH];
-    const int out = P->meas_pos ? 0 : 2; /* offset of outx_j within a filter's 4 entries */
+    /* regressor filters: psi_j, their outputs Z_j, and the sums psi^T q_hat, Z q_hat */
+    double psix[NTH], psiy[NTH], zx[NTH], zy[NTH];
+    double fx = 0.0, fy = 0.0, zqx = 0.0, zqy = 0.0;
     for (int j = 0; j < NTH; j++) {
         const double sm = P->s[j] * P->mask[j];
-        const double psix = sm * phix[j], psiy = sm * phiy[j];
-        const double *e4 = eps + 4 * j;
-        const double epx = e4[0], epy = e4[1], evx = e4[2], evy = e4[3];
-        const double outx = e4[out], outy = e4[out + 1];
-        double *d4 = dX + 16 + 4 * j;
-        d4[0] = evx - P->g1x * outx;
-        d4[1] = evy - P->g1y * outy;
-        d4[2] = -th[1] * epx - th[3] * epy - th[4] * evx - th[6] * evy + 2.0 * th[0] * evy
-                - P->g2x * outx + psix;
-        d4[3] = -th[3] * epx - th[2] * epy - th[6] * evx - th[5] * evy - 2.0 * th[0] * evx
-                - P->g2y * outy + psiy;
-        r[j] = P->filtered ? outx * P->wx * ex + outy * P->wy * ey : psix * ex + psiy * ey;
+        psix[j] = sm * phix[j];
+        psiy[j] = sm * phiy[j];
+        error_filter(P, th, eps + 4 * j, psix[j], psiy[j], dX + 16 + 4 * j, &zx[j], &zy[j]);
+        const double qh = th[j] / P->s[j]; /* q_hat_j */
+        fx += psix[j] * qh;
+        fy += psiy[j] * qh;
+        zqx += zx[j] * qh;
+        zqy += zy[j] * qh;
     }
+
+    /* augmented-error filter, driven by psi^T q_hat; only the update direction sees it */
+    double xox, xoy;
+    error_filter(P, th, X + S_AUG, fx, fy, dX + S_AUG, &xox, &xoy);
+    if (P->aug) {
+        ex += xox - zqx;
+        ey += xoy - zqy;
+    }
+
+    /* update direction r */
+    double r[NTH];
+    for (int j = 0; j < NTH; j++)
+        r[j] = P->filtered ? zx[j] * P->wx * ex + zy[j] * P->wy * ey
+                           : psix[j] * ex + psiy[j] * ey;
+    dX[S_CLOCK] = 0.0; /* advanced once per sample, outside RK4 */
 
     /* parameter update th' = s * mask * Gamma r */
     for (int i = 0; i < NTH; i++) {
@@ -116,7 +154,8 @@ static void rhs(const params *P, const double *X, double omega, double bx, doubl
     }
 }
 
-/* Gamma <- Gamma - G M^-1 G^T + dt diag(Q), upper triangle computed and mirrored. */
+/* Gamma <- Gamma - G M^-1 G^T + dt diag(Q_0, fade Q_1, .., fade Q_7), fade = exp(-clock/P_QDECAY),
+ * upper triangle computed and mirrored. */
 static void gamma_update(const params *P, const double *X, double *G)
 {
     const int out = P->meas_pos ? 0 : 2;
@@ -143,13 +182,14 @@ static void gamma_update(const params *P, const double *X, double *G)
     }
     const double det = m00 * m11 - m01 * m10;
     const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
+    const double fade = P->qdecay > 0.0 ? exp(-X[S_CLOCK] / P->qdecay) : 1.0;
     for (int i = 0; i < NTH; i++) {
         for (int j = i; j < NTH; j++) {
             const double corr = gx[i] * (i00 * gx[j] + i01 * gy[j])
                               + gy[i] * (i10 * gx[j] + i11 * gy[j]);
             double v = G[i * NTH + j] - corr;
             if (i == j)
-                v += P->dt * P->q[i];
+                v += P->dt * (i == 0 ? P->q[0] : fade * P->q[i]);
             G[i * NTH + j] = v;
             G[j * NTH + i] = v;
         }
@@ -179,8 +219,9 @@ static int simulate(const params *P, const double *exo, const double *noise, lon
             for (int j = 0; j < NS; j++)
                 X[j] += (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
+        X[S_CLOCK] += P->dt;
         int finite = 1;
-        for (int j = 0; j < NS; j++) finite &= isfinite(X[j]) != 0;
+        for (int j = 0; j < NCHECK; j++) finite &= isfinite(X[j]) != 0;
         for (int j = 0; j < NTH; j++) finite &= isfinite(G[j * NTH + j]) != 0;
         if (!finite) {
             *steps_done = k + 1;
@@ -205,9 +246,11 @@ static uint64_t splitmix64(uint64_t *s)
     return z ^ (z >> 31);
 }
 
-/* Paper's case: plant, gains and initial estimates as in tests/test_kernel_reference.py. */
+/* Paper's case: plant, gains and initial estimates as in tests/test_kernel_reference.py;
+ * defaults != 0 selects the scenario's default tuning (the augmented case), else the earlier
+ * one. */
 static void paper_case(params *P, double *X, double *G, int sub, int gain_ls, int filtered,
-                       int meas_pos, double offset, double *noise_sd)
+                       int meas_pos, int defaults, double offset, double *noise_sd)
 {
     const double pi = 3.14159265358979323846;
     const double w0 = 2.0 * pi * 3200.0;
@@ -228,14 +271,17 @@ static void paper_case(params *P, double *X, double *G, int sub, int gain_ls, in
     const double truth[NTH] = {0.0, P->kxx / P->m, P->kyy / P->m, P->kxy / P->m,
                                P->dxx / P->m, P->dyy / P->m, P->dxy / P->m, 1.0 / P->m};
     for (int j = 0; j < NTH; j++) {
-        P->s[j] = j == 0 ? 1000.0 : truth[j];
+        P->s[j] = j == 0 ? (defaults ? 1.0 : 1000.0) : truth[j];
         P->mask[j] = 1.0;
-        P->q[j] = j == 0 ? 1e-2 : 0.0;
+        P->q[j] = defaults ? (j == 0 ? 1e4 : 1e-3) : (j == 0 ? 1e-2 : 0.0);
     }
-    P->wx = P->wy = 1e4;
+    P->dt = 5e-6;
+    /* the Kalman weight 1/(sigma^2 dt) with the scenario's defaults */
+    P->wx = P->wy = defaults ? 1.0 / (*noise_sd * *noise_sd * P->dt) : 1e4;
     P->gain_ls = gain_ls;
     P->filtered = filtered;
-    P->dt = 5e-6;
+    P->aug = defaults;
+    P->qdecay = defaults ? 0.1 : 0.0;
     P->sub = sub;
     P->runaway = 1e-3;
 
@@ -244,13 +290,14 @@ static void paper_case(params *P, double *X, double *G, int sub, int gain_ls, in
     X[6] = X[2]; X[7] = X[3];
     for (int j = 0; j < NTH; j++)
         X[8 + j] = offset * truth[j];
+    /* xi and the clock start at 0 (memset above) */
     for (int i = 0; i < NG; i++)
-        G[i] = (i % (NTH + 1) == 0) ? 1e-3 : 0.0;
+        G[i] = (i % (NTH + 1) == 0) ? (defaults ? (i == 0 ? 1.0 : 1e-6) : 1e-3) : 0.0;
 }
 
 static void usage(const char *argv0)
 {
-    fprintf(stderr, "usage: %s [-n STEPS] [-s SUB] [-c paper|ls|ls-filtered|position]"
+    fprintf(stderr, "usage: %s [-n STEPS] [-s SUB] [-c augmented|paper|ls|ls-filtered|position]"
                     " [-e OFFSET] [-d]\n",
             argv0);
     exit(2);
@@ -259,7 +306,7 @@ static void usage(const char *argv0)
 int main(int argc, char **argv)
 {
     long n = 200000;
-    int sub = 1, dump = 0, gain_ls = 1, filtered = 1, meas_pos = 0;
+    int sub = 1, dump = 0, gain_ls = 1, filtered = 1, meas_pos = 0, defaults = 1;
     double offset = 1.2;
     for (int a = 1; a < argc; a++) {
         if (!strcmp(argv[a], "-n") && a + 1 < argc) {
@@ -268,7 +315,9 @@ int main(int argc, char **argv)
             sub = atoi(argv[++a]);
         } else if (!strcmp(argv[a], "-c") && a + 1 < argc) {
             const char *c = argv[++a];
-            if (!strcmp(c, "paper")) { gain_ls = 0; filtered = 0; meas_pos = 0; }
+            defaults = 0;
+            if (!strcmp(c, "augmented")) { gain_ls = 1; filtered = 1; meas_pos = 0; defaults = 1; }
+            else if (!strcmp(c, "paper")) { gain_ls = 0; filtered = 0; meas_pos = 0; }
             else if (!strcmp(c, "ls")) { gain_ls = 1; filtered = 0; meas_pos = 0; }
             else if (!strcmp(c, "ls-filtered")) { gain_ls = 1; filtered = 1; meas_pos = 0; }
             else if (!strcmp(c, "position")) { gain_ls = 1; filtered = 1; meas_pos = 1; }
@@ -286,7 +335,7 @@ int main(int argc, char **argv)
 
     params P;
     double X[NS], G[NG], noise_sd;
-    paper_case(&P, X, G, sub, gain_ls, filtered, meas_pos, offset, &noise_sd);
+    paper_case(&P, X, G, sub, gain_ls, filtered, meas_pos, defaults, offset, &noise_sd);
 
     /* Inputs precomputed outside the timed loop, as the kernel receives them from Python. */
     const long nexo = 2 * n * sub + 1;

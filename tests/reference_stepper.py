@@ -47,11 +47,11 @@ __all__ = [
     "filter_outputs",
     "filter_rhs",
     "gamma_update",
-    "process_noise",
     "innovation",
     "measurement",
     "observer_rhs",
     "plant_rhs",
+    "process_noise",
     "reference_simulate",
     "regressors",
     "rhs",
@@ -61,6 +61,9 @@ __all__ = [
 ]
 
 NTHETA = 8
+# The layout docs/kernel.md describes. A gyrocli/_layout.py with other sizes is a kernel the
+# spec (and so this transcription) does not describe yet: refuse it rather than guess.
+SPEC_NS, SPEC_NP = 53, 46
 NCHECK = 48  # states the divergence check looks at (docs/kernel.md, "One sample k", step 4)
 
 
@@ -667,6 +670,10 @@ def reference_simulate(
     trace : numpy.ndarray
         Shape (ceil(n/decimate), 20). Rows not reached before a failure are NaN.
     """
+    if (lay.NS, lay.NP) != (SPEC_NS, SPEC_NP):
+        raise RuntimeError(
+            f"gyrocli/_layout.py has NS={lay.NS}, NP={lay.NP}; docs/kernel.md (and this "
+            f"reference) describe NS={SPEC_NS}, NP={SPEC_NP}")
     par = Params.from_array(p)
     exo = np.asarray(exo, dtype=np.float64)
     noise = np.asarray(noise, dtype=np.float64)

@@ -87,10 +87,16 @@ CASES = {
     # The scenario's defaults: the paper's case as `gyro run configs/paper.yaml` sets it up.
     "augmented": Case(1, 1, 0, 1, DEFAULTS),
     "augmented-position": Case(1, 1, 1, 1, DEFAULTS),
-    # The augmented error with the paper's direction psi*e and its W = diag(l31, l42).
-    "augmented-paper-direction": Case(1, 0, 0, 1, dataclasses.replace(DEFAULTS, w=1e4)),
     # Fading without the augmented error, fast enough (2.5 ms) to fade out within the run.
     "fading-ls-filtered": Case(1, 1, 0, 0, dataclasses.replace(DEFAULTS, qdecay=2.5e-3)),
+    # The augmented error with the paper's direction psi*e and its W = diag(l31, l42) = 1e4.
+    # With DEFAULTS' Gamma0 the paper's direction runs away (|x| > 1 mm) after ~2300 samples,
+    # so V1's Gamma0, with a process noise on 1..7 large enough for its fading to show.
+    "augmented-paper-direction": Case(
+        1, 0, 0, 1, dataclasses.replace(V1, q=(1e-2,) + (1e-1,) * 7, qdecay=2.5e-3)),
+    # The augmented error with Gamma held at Gamma0 (P_GAIN_LS = 0): the clock still runs.
+    "constant-gamma-augmented": Case(
+        0, 1, 0, 1, dataclasses.replace(DEFAULTS, gamma0=(1e-1,) + (1e-7,) * 7)),
 }
 
 
@@ -276,9 +282,11 @@ def test_no_trace_gives_same_final_state():
     np.testing.assert_array_equal(gamma0, gamma1)
 
 
-def test_state_continuation_across_calls():
-    # Two calls on consecutive slices must carry state and Gamma on exactly like one call.
-    p, exo, noise, state, gamma = make_case(N_STEPS, 2, CASES["ls-filtered"])
+@pytest.mark.parametrize("name", ["ls-filtered", "augmented"])
+def test_state_continuation_across_calls(name):
+    # Two calls on consecutive slices must carry state and Gamma on exactly like one call
+    # (with the augmented case also xi and the clock, which sets the fade of Q).
+    p, exo, noise, state, gamma = make_case(N_STEPS, 2, CASES[name])
     sub, n1 = 2, 1234
     _, _, whole, state1, gamma1 = run_kernel(p, exo, noise, state, gamma)
 
@@ -308,9 +316,10 @@ def _compare_diverged_run(p, exo, noise, state, gamma, status, steps_done, decim
     return ker
 
 
-def test_nan_noise_stops_with_nonfinite_status():
+@pytest.mark.parametrize("name", ["ls-filtered", "augmented"])
+def test_nan_noise_stops_with_nonfinite_status(name):
     n, bad = 1500, 1234
-    p, exo, noise, state, gamma = make_case(n, 1, CASES["ls-filtered"])
+    p, exo, noise, state, gamma = make_case(n, 1, CASES[name])
     noise[bad, 0] = np.nan
     ker = _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_NONFINITE, bad + 1, 5)
     assert not np.isfinite(ker[3]).all()
@@ -337,3 +346,45 @@ def test_runaway_mid_run(name):
 
     p[lay.P_RUNAWAY] = limit
     _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_RUNAWAY, crossing + 1)
+
+
+@pytest.mark.parametrize("gain_ls", [0, 1])
+def test_clock_advances_by_dt_once_per_sample(gain_ls):
+    # clock <- clock + dt after each sample (step 3), whatever the gain law; RK4 leaves it.
+    n, sub, start = 777, 2, 0.25
+    p, exo, noise, state, gamma = make_case(n, sub, dataclasses.replace(
+        CASES["augmented"], gain_ls=gain_ls))
+    state[lay.S_CLOCK] = start
+    _, done, _, final, _ = run_kernel(p, exo, noise, state, gamma, record=False)
+    assert done == n
+    clock = start
+    for _ in range(n):
+        clock += DT
+    assert final[lay.S_CLOCK] == clock
+
+
+@pytest.mark.parametrize("qdecay", [0.0, 1e-3])
+def test_process_noise_fades_on_all_but_omega(qdecay):
+    # All estimates frozen: psi = 0, so the eps filters stay at 0, Z = 0 and the least-squares
+    # step only adds the process noise, Gamma_jj(n) = Gamma0_jj + dt Q_j sum_k fade(k dt).
+    # Independent of the reference: the fade exp(-clock/P_QDECAY) spares Q_0 (Omega).
+    n, start = 1000, 0.5e-3
+    p, exo, noise, state, gamma0 = make_case(n, 1, CASES["augmented"])
+    p[lay.P_MASK:lay.P_MASK + 8] = 0.0
+    p[lay.P_QDECAY] = qdecay
+    state[lay.S_THETA] = TRUE_THETA  # a stable closed loop
+    state[lay.S_CLOCK] = start
+    status, done, _, final, gamma = run_kernel(p, exo, noise, state, gamma0, record=False)
+    assert (status, done) == (lay.STATUS_OK, n)
+    np.testing.assert_array_equal(final[lay.S_EPS], 0.0)
+    np.testing.assert_array_equal(final[lay.S_AUG], 0.0)
+    np.testing.assert_array_equal(final[lay.S_THETA], TRUE_THETA)
+
+    clocks = start + DT * np.arange(n)
+    fade = np.exp(-clocks / qdecay) if qdecay > 0 else np.ones(n)
+    q = p[lay.P_Q:lay.P_Q + 8]
+    added = DT * np.r_[n * q[0], q[1:] * fade.sum()]
+    expected = np.diag(gamma0.reshape(8, 8)) + added
+    g = gamma.reshape(8, 8)
+    np.testing.assert_allclose(np.diag(g), expected, rtol=1e-12)
+    np.testing.assert_array_equal(g - np.diag(np.diag(g)), 0.0)
