@@ -295,8 +295,9 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
             acc.states[j].add(k0 + w.start, (tr[4 + j, w] - tr[j, w]) * 1e6)
 
         if dec:
-            rows = slice(0, done, dec)
-            _keep(kept, "time", (k0 + np.arange(0, done, dec)) * dt)
+            # Every dec-th sample of the run, wherever the chunk starts.
+            rows = slice((-k0) % dec, done, dec)
+            _keep(kept, "time", (k0 + np.arange(done)[rows]) * dt)
             _keep(kept, "trace", tr[:, rows])
             _keep(kept, "omega", omega_true[rows])
             _keep(kept, "phi", np.degrees(phi[rows]))
@@ -304,7 +305,7 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
             _keep(kept, "truth", np.degrees(truth[rows]))
             _keep(kept, "rate_int", np.degrees(rate_int[rows]))
             for k in varying:
-                _keep(kept, f"true_{k}", np.full(len(range(0, done, dec)), true_phys[k]))
+                _keep(kept, f"true_{k}", np.full(len(range(*rows.indices(done))), true_phys[k]))
 
         steps = k0 + done
         if progress is not None:
@@ -462,4 +463,5 @@ def _assemble(kept: dict[str, list[np.ndarray]], angle_offset_deg: float) -> dic
     out["angle_measured"] = cat["measured"] - angle_offset_deg
     out["angle_true"] = cat["truth"]
     out["angle_rate_integrated"] = cat["rate_int"]
+    out.update({k: v for k, v in cat.items() if k.startswith("true_")})
     return out
