@@ -10,20 +10,24 @@ Three implementations of the same sample step (``docs/kernel.md``) run the paper
   every sample (best of ``--repeats``, by the kernel's own clock and by the wall clock);
 * ``benchmarks/step_ref.c``, compiled here with ``gcc -O3`` into a temporary directory and
   run on the same number of samples (best of ``--repeats``);
-* ``tests/reference_stepper.py`` on ``--ref-steps`` samples (it takes ~0.2 ms a sample).
+* ``tests/reference_stepper.py`` on ``--ref-steps`` samples (it takes ~0.3 ms a sample).
 
 The default case, ``augmented``, is the paper's with the scenario's default tuning
 (``gyrocli/config.py``): Omega scale 1 rad/s, Gamma0 = diag(1, 1e-6 x7), Q = [1e4, 1e-3 x7]
 fading with P_QDECAY = 0.1 s, W = 1/(sigma^2 dt) = 5e14, the filtered direction on the
 augmented error. It starts from the paper's 20 % initial errors (``--offset 1.2``) and runs the
-full 200k samples without diverging. The other cases keep the earlier tuning (Omega scale 1000
-rad/s, Gamma0 = 1e-3 I, Q on Omega only, W = 1e4, no augmented error, no fading); from 20 %
-off, ``ls-filtered`` and ``position`` outgrow the 1 mm runaway limit after ~3200 samples, so
-give them ``--offset 1.05`` (the arithmetic per sample is the same).
+full 200k samples without diverging. ``sampled`` is the same in sampled mode with one sample
+of computation delay, prediction, sinc correction and 16-bit converters (DAC +-1e-4 N, ADC
++-0.05 m/s); ``plant-options`` the same, continuous, with ideal compensation and the
+centrifugal and angular-acceleration terms. The other cases keep the earlier tuning (Omega
+scale 1000 rad/s, Gamma0 = 1e-3 I, Q on Omega only, W = 1e4, no augmented error, no fading);
+from 20 % off, ``ls-filtered`` and ``position`` outgrow the 1 mm runaway limit after ~3200
+samples, so give them ``--offset 1.05`` (the arithmetic per sample is the same).
 
-Before timing, the C loop is checked against the kernel: both run ``--check-steps`` samples
-on the same inputs (the C program's splitmix64 noise is reproduced here) and the largest
-difference of the final state and Gamma, relative to each entry's scale, is printed.
+Before timing, the C loop is checked against the kernel on every case: both run
+``--check-steps`` samples on the same inputs (the C program's splitmix64 noise is reproduced
+here) and the largest difference of the final state and Gamma, relative to each entry's
+scale, is printed.
 
 Only NumPy and the standard library are used.
 """
@@ -47,15 +51,21 @@ ROOT = Path(__file__).resolve().parents[1]
 C_SOURCE = ROOT / "benchmarks" / "step_ref.c"
 REFERENCE = ROOT / "tests" / "reference_stepper.py"
 
-# name -> (gain_ls, filtered, meas_pos, defaults); the same names step_ref.c takes with -c.
+# step_ref.c's -c names -> (gain_ls, filtered, meas_pos, defaults).
 # defaults = 1: the scenario's default tuning with P_AUG = 1; 0: the earlier tuning.
-CASES = {
+BASES = {
     "augmented": (1, 1, 0, 1),
     "paper": (0, 0, 0, 0),
     "ls": (1, 0, 0, 0),
     "ls-filtered": (1, 1, 0, 0),
     "position": (1, 1, 1, 0),
 }
+# name -> (base, step_ref.c option flags); make_case sets the same in p.
+CASES = {name: (name, ()) for name in BASES}
+CASES["sampled"] = ("augmented", ("-S", "1", "-P", "-I", "-Q", "16"))
+CASES["plant-options"] = ("augmented", ("-T", "-C", "-A"))
+# The converter ranges of step_ref.c's -Q: N; m/s (velocity measurement); m (position).
+DAC_FS, ADC_FS_VEL, ADC_FS_POS = 1e-4, 0.05, 2e-6
 
 
 def load_reference():
@@ -118,7 +128,8 @@ def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
     p, exo, noise, state, gamma : numpy.ndarray
         Fresh arrays in the kernel's layout.
     """
-    gain_ls, filtered, meas_pos, defaults = CASES[case]
+    base, flags = CASES[case]
+    gain_ls, filtered, meas_pos, defaults = BASES[base]
     m, kxx, kyy, kxy, dxx, dyy, dxy = 1.8e-7, 63.96, 95.92, 12.78, 3.6e-6, 4.5e-6, 3.6e-7
     w0, dt = 2.0 * math.pi * 3200.0, 5e-6
     truth = np.array([0.0, kxx / m, kyy / m, kxy / m, dxx / m, dyy / m, dxy / m, 1.0 / m])
@@ -148,6 +159,7 @@ def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
     p[lay.P_DT] = dt
     p[lay.P_SUB] = sub
     p[lay.P_RUNAWAY] = 1e-3
+    apply_flags(lay, p, flags, meas_pos)
 
     t = np.arange(2 * n * sub + 1) * (dt / sub / 2.0)
     exo = np.empty((t.size, 3))
@@ -158,11 +170,45 @@ def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
     else:
         noise = noise_sd * np.random.default_rng(seed).standard_normal((n, 2))
 
-    state = np.zeros(lay.NS)  # xi and the clock start at 0
+    state = np.zeros(lay.NS)  # xi, the clock, uheld and the delay line start at 0
     state[0:4] = (1e-6, 0.0, 0.0, 0.3e-6 * w0)
     state[4:8] = (0.0, 0.0, state[2], state[3])
     state[lay.S_THETA] = offset * truth
     return p, exo, noise, state, gamma
+
+
+def apply_flags(lay, p, flags, meas_pos):
+    """Set in ``p`` what step_ref.c's option flags set (see its header).
+
+    Parameters
+    ----------
+    lay : module
+        ``gyrocli._layout``.
+    p : numpy.ndarray
+        Parameter vector, changed in place.
+    flags : sequence of str
+        ``-S DELAY``, ``-P``, ``-I``, ``-Q BITS``, ``-T``, ``-C``, ``-A``.
+    meas_pos : int
+        Selects the ADC's range (position or velocity).
+    """
+    switches = {"-P": lay.P_PREDICT, "-I": lay.P_SINC, "-T": lay.P_USE_TRUE,
+                "-C": lay.P_CENTRIFUGAL, "-A": lay.P_ANGACC}
+    flags = list(flags)
+    while flags:
+        flag = flags.pop(0)
+        if flag == "-S":
+            p[lay.P_SAMPLED] = 1.0
+            p[lay.P_DELAY] = int(flags.pop(0))
+        elif flag == "-Q":
+            nbits = int(flags.pop(0))
+            adc_fs = ADC_FS_POS if meas_pos else ADC_FS_VEL
+            p[lay.P_DAC_FS], p[lay.P_ADC_FS] = DAC_FS, adc_fs
+            p[lay.P_DAC_LSB] = 2.0 * DAC_FS / 2.0**nbits
+            p[lay.P_ADC_LSB] = 2.0 * adc_fs / 2.0**nbits
+        elif flag in switches:
+            p[switches[flag]] = 1.0
+        else:
+            raise ValueError(f"unknown step_ref.c flag {flag}")
 
 
 def time_kernel(core, lay, inputs, record, repeats):
@@ -201,7 +247,8 @@ def compile_c(tmp):
 
 def run_c(exe, steps, sub, case, offset, dump=False):
     """One run of the C program; returns (fields of its first line, state, gamma or None)."""
-    cmd = [str(exe), "-n", str(steps), "-s", str(sub), "-c", case, "-e", repr(offset)]
+    base, flags = CASES[case]
+    cmd = [str(exe), "-n", str(steps), "-s", str(sub), "-c", base, "-e", repr(offset), *flags]
     out = subprocess.run(cmd + (["-d"] if dump else []), check=True, capture_output=True,
                          text=True).stdout
     fields = dict(re.findall(r"(\w+)=(\S+)", out.splitlines()[0]))
@@ -233,8 +280,9 @@ def check_c(exe, core, lay, steps, sub, case, offset):
         return f"skipped: the C loop has {c_state.size} states, gyrocli/_layout.py {lay.NS}"
     p, exo, noise, state, gamma = make_case(lay, steps, sub, case, offset, noise="splitmix")
     k_status, _, _ = core.simulate(p, exo, noise, state, gamma, np.empty((0, lay.NT)), 1)
-    pair = np.repeat(np.abs(state[:lay.S_CLOCK]).reshape(-1, 2).max(axis=1), 2)  # x/y pairs
-    scale = np.r_[pair, abs(state[lay.S_CLOCK])]
+    # x/y pairs share a scale (all but the clock: states 0-51 and 53-70 come in pairs).
+    pairs = np.delete(np.abs(state), lay.S_CLOCK).reshape(-1, 2).max(axis=1)
+    scale = np.insert(np.repeat(pairs, 2), lay.S_CLOCK, abs(state[lay.S_CLOCK]))
     scale[lay.S_THETA] = np.abs(state[lay.S_THETA])
     d = np.sqrt(np.abs(np.diag(gamma.reshape(8, 8))))
     return (max(_rel_diff(c_state, state, scale), _rel_diff(c_gamma, gamma, np.outer(d, d))),
@@ -288,15 +336,16 @@ def main(argv=None):
             k, w, status, steps = time_kernel(core, lay, inputs, record, args.repeats)
             rows.append((label, 1e9 * k / steps, 1e9 * w / steps, status, steps))
 
-    check = None
+    checks = {}
     with tempfile.TemporaryDirectory() as tmp:
         exe = compile_c(tmp)
         if isinstance(exe, str):
             print(f"C baseline skipped: {exe}", file=sys.stderr)
         else:
             if core is not None and args.check_steps > 0:
-                check = check_c(exe, core, lay, args.check_steps, args.sub, args.case,
-                                args.offset)
+                for case in CASES:
+                    checks[case] = check_c(exe, core, lay, args.check_steps, args.sub, case,
+                                           args.offset)
             c = time_c(exe, args.steps, args.sub, args.case, args.offset, args.repeats)
             rows.append(("C, gcc -O3", c[0], None, c[1], c[2]))
 
@@ -319,11 +368,14 @@ def main(argv=None):
             print(f"  warning: {label} stopped early (status {status}); lower --offset",
                   file=sys.stderr)
 
-    if isinstance(check, str):
-        print(f"C vs kernel check {check}")
-    elif check is not None:
-        print(f"C vs kernel after {args.check_steps} samples (same inputs): max relative "
-              f"difference {check[0]:.1e}, status C {check[1]} / kernel {check[2]}")
+    if checks:
+        print(f"C vs kernel after {args.check_steps} samples (same inputs), max relative "
+              f"difference of final state and Gamma:")
+    for case, check in checks.items():
+        if isinstance(check, str):
+            print(f"  {case:<14} {check}")
+        else:
+            print(f"  {case:<14} {check[0]:.1e}  (status C {check[1]} / kernel {check[2]})")
     by = {label: ns for label, ns, *_ in rows}
     if "C, gcc -O3" in by:
         for label in ("kernel, no trace", "kernel, full trace"):

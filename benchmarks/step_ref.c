@@ -1,12 +1,17 @@
 /*
  * step_ref.c -- plain C baseline of the gyrocli simulation kernel (docs/kernel.md).
  *
- * The same sample step as gyrocli/_core.pyx: an optional least-squares update of Gamma (with
- * the process noise on entries 1..7 fading as exp(-clock/P_QDECAY)), then `sub` classical RK4
- * sub-steps of the 53-state right-hand side (plant, observer, estimates, the eight regressor
- * filters, the augmented-error filter xi and the clock), then clock += dt and the divergence
- * check. It exists to tell how far the Cython kernel is from straightforward C compiled with
- * -O3, so it is written the obvious way: small loops, no hand vectorisation.
+ * The same sample step as gyrocli/_core.pyx: in sampled mode first step 0 (the ADC reading,
+ * the innovation held over the sample, the control law on the estimate -- optionally
+ * predicted (d + 1/2) dt ahead and sinc-corrected -- through the DAC and the computation delay
+ * line into uheld), then an optional least-squares update of Gamma (with the process noise on
+ * entries 1..7 fading as exp(-clock/P_QDECAY)), then `sub` classical RK4 sub-steps of the
+ * 71-state right-hand side (plant with the optional centrifugal and angular-acceleration
+ * terms, observer, estimates, the eight regressor filters, the augmented-error filter xi; the
+ * clock, uheld and the delay line are constant inside RK4), then clock += dt and the
+ * divergence check on all 71 states. It exists to tell how far the Cython kernel is from
+ * straightforward C compiled with -O3, so it is written the obvious way: small loops, no hand
+ * vectorisation.
  *
  * The inputs are the paper's case generated here (sin for Omega and beta, a splitmix64
  * pseudo-noise of the paper's standard deviation), precomputed into the same exo/noise arrays
@@ -14,16 +19,23 @@
  *
  * Build and run:
  *     gcc -O3 -o step_ref step_ref.c -lm
- *     ./step_ref [-n STEPS] [-s SUB] [-c CASE] [-e OFFSET] [-d]
+ *     ./step_ref [-n STEPS] [-s SUB] [-c CASE] [-e OFFSET] [-S DELAY] [-P] [-I] [-Q BITS]
+ *                [-T] [-C] [-A] [-d]
  * CASE is augmented (default: the scenario's defaults, gyrocli/config.py: Omega scale 1 rad/s,
  * Gamma0 = diag(1, 1e-6 x7), Q = [1e4, 1e-3 x7] fading with P_QDECAY = 0.1 s, W = 1/(sigma^2
  * dt), filtered direction on the augmented error), or one of the earlier tuning's cases
  * (Omega scale 1000 rad/s, Gamma0 = 1e-3 I, Q on Omega only, W = 1e4, no augmented error, no
  * fading): paper, ls, ls-filtered, position. The initial estimates are OFFSET times the true
- * values (default 1.2, the paper's; Omega's estimate starts at 0). Prints one line
+ * values (default 1.2, the paper's; Omega's estimate starts at 0). The options:
+ *     -S DELAY  sampled mode with a computation delay of DELAY samples (0..8)
+ *     -P, -I    sampled: predict the estimate (d + 1/2) dt ahead; divide by sinc(w0 dt/2)
+ *     -Q BITS   sampled: BITS-bit DAC over +-DAC_FS and ADC over +-ADC_FS (below)
+ *     -T        ideal compensation (P_USE_TRUE)
+ *     -C, -A    plant's centrifugal term; angular-acceleration term
+ * Prints one line
  *     ns_per_step=... steps=... status=... checksum=...
  * and with -d also the final state and Gamma (%.17g), which the Python side can compare with
- * the reference stepper.
+ * the kernel.
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -33,12 +45,19 @@
 #include <string.h>
 #include <time.h>
 
-#define NS 53
+#define NS 71
 #define NTH 8
 #define NG 64
 #define S_AUG 48   /* xi: epx, epy, evx, evy of the augmented-error filter */
 #define S_CLOCK 52 /* time since the start of the run, advanced once per sample */
-#define NCHECK 48  /* states the divergence check looks at (docs/kernel.md, step 4) */
+#define S_UHELD 53 /* sampled mode: the control (ux, uy) the DAC holds over the sample */
+#define S_UBUF 55  /* sampled mode: the delay line, MAXDELAY pairs, oldest first */
+#define MAXDELAY 8
+
+/* Converter ranges of -Q (the Python side uses the same): N, m/s, m. */
+#define DAC_FS 1e-4
+#define ADC_FS_VEL 0.05
+#define ADC_FS_POS 2e-6
 
 enum { STATUS_OK = 0, STATUS_NONFINITE = 1, STATUS_RUNAWAY = 2 };
 
@@ -54,7 +73,34 @@ typedef struct {
     double dt;
     int sub;
     double runaway;
+    int use_true, centrifugal, angacc;
+    int sampled, delay, predict, sinc;
+    double dac_lsb, dac_fs, adc_lsb, adc_fs;
 } params;
+
+/* Feedback of the control law on a state estimate (eq. 5 without beta). */
+static void feedback(const params *P, const double *th, double xh, double yh, double vxh,
+                     double vyh, double *fx, double *fy)
+{
+    if (P->use_true) { /* ideal compensation: the true parameters, on the estimate */
+        *fx = P->dxx * vxh + P->dxy * vyh + P->kxx * xh + P->kxy * yh - P->m * P->w0sq * xh;
+        *fy = P->dxy * vxh + P->dyy * vyh + P->kxy * xh + P->kyy * yh - P->m * P->w0sq * yh;
+        return;
+    }
+    const double mh = 1.0 / th[7];
+    *fx = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - P->w0sq * xh);
+    *fy = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - P->w0sq * yh);
+}
+
+/* LSB * floor(clip(v, -FS, FS) / LSB + 1/2); the identity for LSB = 0. */
+static double quantize(double v, double lsb, double fs)
+{
+    if (lsb == 0.0)
+        return v;
+    if (v > fs) v = fs;
+    if (v < -fs) v = -fs;
+    return lsb * floor(v / lsb + 0.5);
+}
 
 /* One copy of the observer's error dynamics (e4 = epx, epy, evx, evy) driven by (fx, fy):
  * writes its derivative to d4 and its output (what the innovation would show) to out. */
@@ -73,29 +119,48 @@ static void error_filter(const params *P, const double *th, const double *e4, do
     *outy = oy;
 }
 
-/* dX = f(X, Omega, bx, by, nx, ny; Gamma) */
-static void rhs(const params *P, const double *X, double omega, double bx, double by,
-                double nx, double ny, const double *G, double *dX)
+/* dX = f(X, Omega, bx, by, nx, ny; Gamma), with Omega' = omdot at this instant; in sampled
+ * mode the control is uheld and the innovation the held (hx, hy), noise and beta unused. */
+static void rhs(const params *P, const double *X, double omega, double omdot, double bx,
+                double by, double nx, double ny, double hx, double hy, const double *G,
+                double *dX)
 {
     const double x = X[0], y = X[1], vx = X[2], vy = X[3];
     const double xh = X[4], yh = X[5], vxh = X[6], vyh = X[7];
     const double *th = X + 8;
     const double *eps = X + 16;
 
-    /* controller (eq. 5) */
-    const double mh = 1.0 / th[7];
-    const double ux = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - P->w0sq * xh) + bx;
-    const double uy = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - P->w0sq * yh) + by;
+    /* controller: eq. 5 at every stage, or the DAC's hold */
+    double ux, uy;
+    if (P->sampled) {
+        ux = X[S_UHELD];
+        uy = X[S_UHELD + 1];
+    } else {
+        feedback(P, th, xh, yh, vxh, vyh, &ux, &uy);
+        ux += bx;
+        uy += by;
+    }
 
-    /* plant (eq. 1) */
+    /* plant (eq. 1, and the terms the paper leaves out) */
     dX[0] = vx;
     dX[1] = vy;
     dX[2] = (ux - P->dxx * vx - P->dxy * vy - P->kxx * x - P->kxy * y) / P->m + 2.0 * omega * vy;
     dX[3] = (uy - P->dxy * vx - P->dyy * vy - P->kxy * x - P->kyy * y) / P->m - 2.0 * omega * vx;
+    if (P->centrifugal) {
+        dX[2] += omega * omega * x;
+        dX[3] += omega * omega * y;
+    }
+    if (P->angacc) {
+        dX[2] += omdot * y;
+        dX[3] -= omdot * x;
+    }
 
     /* innovation (the observer uses it raw) */
     double ex, ey;
-    if (P->meas_pos) {
+    if (P->sampled) {
+        ex = hx;
+        ey = hy;
+    } else if (P->meas_pos) {
         ex = x + nx - xh;
         ey = y + ny - yh;
     } else {
@@ -143,7 +208,9 @@ static void rhs(const params *P, const double *X, double omega, double bx, doubl
     for (int j = 0; j < NTH; j++)
         r[j] = P->filtered ? zx[j] * P->wx * ex + zy[j] * P->wy * ey
                            : psix[j] * ex + psiy[j] * ey;
-    dX[S_CLOCK] = 0.0; /* advanced once per sample, outside RK4 */
+    /* clock, uheld and the delay line change once per sample, outside RK4 */
+    for (int j = S_CLOCK; j < NS; j++)
+        dX[j] = 0.0;
 
     /* parameter update th' = s * mask * Gamma r */
     for (int i = 0; i < NTH; i++) {
@@ -196,6 +263,53 @@ static void gamma_update(const params *P, const double *X, double *G)
     }
 }
 
+/* Step 0 in sampled mode: reads (nx, ny) through the ADC, sets the held innovation (hx, hy),
+ * and puts the control law on the (predicted) estimate, plus beta (bx, by), through the DAC
+ * and the delay line into uheld. */
+static void sample_start(const params *P, double *X, double bx, double by, double nx,
+                         double ny, double *hx, double *hy)
+{
+    const double *th = X + 8;
+    const int o = P->meas_pos ? 0 : 2; /* x, y or vx, vy */
+    const double zx = quantize(X[o] + nx, P->adc_lsb, P->adc_fs);
+    const double zy = quantize(X[o + 1] + ny, P->adc_lsb, P->adc_fs);
+    *hx = zx - X[4 + o];
+    *hy = zy - X[5 + o];
+
+    double xh = X[4], yh = X[5], vxh = X[6], vyh = X[7];
+    const double w0 = sqrt(P->w0sq);
+    if (P->predict) { /* along the compensated orbit x'' = -w0^2 x, per axis */
+        const double tau = (P->delay + 0.5) * P->dt;
+        const double c = cos(w0 * tau), s = sin(w0 * tau);
+        const double px = xh * c + vxh / w0 * s, py = yh * c + vyh / w0 * s;
+        vxh = -xh * w0 * s + vxh * c;
+        vyh = -yh * w0 * s + vyh * c;
+        xh = px;
+        yh = py;
+    }
+    double fx, fy;
+    feedback(P, th, xh, yh, vxh, vyh, &fx, &fy);
+    if (P->sinc) {
+        const double a = 0.5 * w0 * P->dt, sinc = sin(a) / a;
+        fx /= sinc;
+        fy /= sinc;
+    }
+    const double ux = quantize(fx + bx, P->dac_lsb, P->dac_fs);
+    const double uy = quantize(fy + by, P->dac_lsb, P->dac_fs);
+    double *buf = X + S_UBUF;
+    if (P->delay == 0) {
+        X[S_UHELD] = ux;
+        X[S_UHELD + 1] = uy;
+    } else { /* the oldest pair out to the DAC, the line moves on, the new pair at d - 1 */
+        X[S_UHELD] = buf[0];
+        X[S_UHELD + 1] = buf[1];
+        for (int j = 0; j < 2 * (MAXDELAY - 1); j++)
+            buf[j] = buf[j + 2];
+        buf[2 * (P->delay - 1)] = ux;
+        buf[2 * (P->delay - 1) + 1] = uy;
+    }
+}
+
 /* Runs n samples; returns the status and sets *steps_done. */
 static int simulate(const params *P, const double *exo, const double *noise, long n,
                     double *X, double *G, long *steps_done)
@@ -204,24 +318,33 @@ static int simulate(const params *P, const double *exo, const double *noise, lon
     double k1[NS], k2[NS], k3[NS], k4[NS], tmp[NS];
     for (long k = 0; k < n; k++) {
         const double nx = noise[2 * k], ny = noise[2 * k + 1];
+        double hx = 0.0, hy = 0.0;
+        if (P->sampled) {
+            const double *e = exo + 3 * (2 * k * P->sub); /* the sample instant */
+            sample_start(P, X, e[1], e[2], nx, ny, &hx, &hy);
+        }
         if (P->gain_ls)
             gamma_update(P, X, G);
         for (int i = 0; i < P->sub; i++) {
             const double *e0 = exo + 3 * (2 * (k * P->sub + i));
             const double *e1 = e0 + 3, *e2 = e0 + 6;
-            rhs(P, X, e0[0], e0[1], e0[2], nx, ny, G, k1);
+            /* Omega' at the three instants, from the parabola through them */
+            const double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h;
+            const double d1 = (e2[0] - e0[0]) / h;
+            const double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h;
+            rhs(P, X, e0[0], d0, e0[1], e0[2], nx, ny, hx, hy, G, k1);
             for (int j = 0; j < NS; j++) tmp[j] = X[j] + 0.5 * h * k1[j];
-            rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k2);
+            rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, hx, hy, G, k2);
             for (int j = 0; j < NS; j++) tmp[j] = X[j] + 0.5 * h * k2[j];
-            rhs(P, tmp, e1[0], e1[1], e1[2], nx, ny, G, k3);
+            rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, hx, hy, G, k3);
             for (int j = 0; j < NS; j++) tmp[j] = X[j] + h * k3[j];
-            rhs(P, tmp, e2[0], e2[1], e2[2], nx, ny, G, k4);
+            rhs(P, tmp, e2[0], d2, e2[1], e2[2], nx, ny, hx, hy, G, k4);
             for (int j = 0; j < NS; j++)
                 X[j] += (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
         X[S_CLOCK] += P->dt;
         int finite = 1;
-        for (int j = 0; j < NCHECK; j++) finite &= isfinite(X[j]) != 0;
+        for (int j = 0; j < NS; j++) finite &= isfinite(X[j]) != 0;
         for (int j = 0; j < NTH; j++) finite &= isfinite(G[j * NTH + j]) != 0;
         if (!finite) {
             *steps_done = k + 1;
@@ -290,7 +413,7 @@ static void paper_case(params *P, double *X, double *G, int sub, int gain_ls, in
     X[6] = X[2]; X[7] = X[3];
     for (int j = 0; j < NTH; j++)
         X[8 + j] = offset * truth[j];
-    /* xi and the clock start at 0 (memset above) */
+    /* xi, the clock, uheld and the delay line start at 0 (memset above) */
     for (int i = 0; i < NG; i++)
         G[i] = (i % (NTH + 1) == 0) ? (defaults ? (i == 0 ? 1.0 : 1e-6) : 1e-3) : 0.0;
 }
@@ -298,7 +421,7 @@ static void paper_case(params *P, double *X, double *G, int sub, int gain_ls, in
 static void usage(const char *argv0)
 {
     fprintf(stderr, "usage: %s [-n STEPS] [-s SUB] [-c augmented|paper|ls|ls-filtered|position]"
-                    " [-e OFFSET] [-d]\n",
+                    " [-e OFFSET] [-S DELAY] [-P] [-I] [-Q BITS] [-T] [-C] [-A] [-d]\n",
             argv0);
     exit(2);
 }
@@ -308,6 +431,8 @@ int main(int argc, char **argv)
     long n = 200000;
     int sub = 1, dump = 0, gain_ls = 1, filtered = 1, meas_pos = 0, defaults = 1;
     double offset = 1.2;
+    int sampled = 0, delay = 0, predict = 0, sinc = 0, qbits = 0;
+    int use_true = 0, centrifugal = 0, angacc = 0;
     for (int a = 1; a < argc; a++) {
         if (!strcmp(argv[a], "-n") && a + 1 < argc) {
             n = atol(argv[++a]);
@@ -324,18 +449,46 @@ int main(int argc, char **argv)
             else usage(argv[0]);
         } else if (!strcmp(argv[a], "-e") && a + 1 < argc) {
             offset = atof(argv[++a]);
+        } else if (!strcmp(argv[a], "-S") && a + 1 < argc) {
+            sampled = 1;
+            delay = atoi(argv[++a]);
+        } else if (!strcmp(argv[a], "-P")) {
+            predict = 1;
+        } else if (!strcmp(argv[a], "-I")) {
+            sinc = 1;
+        } else if (!strcmp(argv[a], "-Q") && a + 1 < argc) {
+            qbits = atoi(argv[++a]);
+        } else if (!strcmp(argv[a], "-T")) {
+            use_true = 1;
+        } else if (!strcmp(argv[a], "-C")) {
+            centrifugal = 1;
+        } else if (!strcmp(argv[a], "-A")) {
+            angacc = 1;
         } else if (!strcmp(argv[a], "-d")) {
             dump = 1;
         } else {
             usage(argv[0]);
         }
     }
-    if (n < 1 || sub < 1)
+    if (n < 1 || sub < 1 || delay < 0 || delay > MAXDELAY || qbits < 0 || qbits > 64)
         usage(argv[0]);
 
     params P;
     double X[NS], G[NG], noise_sd;
     paper_case(&P, X, G, sub, gain_ls, filtered, meas_pos, defaults, offset, &noise_sd);
+    P.sampled = sampled;
+    P.delay = delay;
+    P.predict = predict;
+    P.sinc = sinc;
+    if (qbits > 0) { /* LSB = 2 FS / 2^bits */
+        P.dac_fs = DAC_FS;
+        P.adc_fs = meas_pos ? ADC_FS_POS : ADC_FS_VEL;
+        P.dac_lsb = 2.0 * P.dac_fs / ldexp(1.0, qbits);
+        P.adc_lsb = 2.0 * P.adc_fs / ldexp(1.0, qbits);
+    }
+    P.use_true = use_true;
+    P.centrifugal = centrifugal;
+    P.angacc = angacc;
 
     /* Inputs precomputed outside the timed loop, as the kernel receives them from Python. */
     const long nexo = 2 * n * sub + 1;

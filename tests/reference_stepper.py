@@ -5,10 +5,16 @@ independently of ``gyrocli/_core.pyx`` so that the tests can check the compiled 
 against it to round-off. Clarity beats speed here: every equation of the spec has its own
 small helper and the variable names follow the spec.
 
-The 53-entry state is handled as named views (plant, observer, theta, eps, xi, clock) of one
-flat array so that the RK4 combination ``X + h/2 * k1`` etc. is done on the whole vector at
-once, exactly as a classical RK4 on the full state. The clock's derivative is 0 inside RK4; it
-is advanced by ``dt`` once per sample, after the sub-steps.
+The 71-entry state is handled as named views (plant, observer, theta, eps, xi, clock, uheld,
+ubuf) of one flat array so that the RK4 combination ``X + h/2 * k1`` etc. is done on the whole
+vector at once, exactly as a classical RK4 on the full state. The derivatives of the clock, of
+the held control and of the delay line are 0 inside RK4; they change once per sample, outside
+the sub-steps (the clock after them, the held control and the line before them, in step 0).
+
+Sampled mode (``P_SAMPLED``): step 0 of a sample reads the measurement through the ADC, holds
+the innovation of that instant for the whole sample, evaluates the control law on the estimate
+(optionally predicted ahead and sinc-corrected), passes it through the DAC and the computation
+delay line into ``uheld``; the right-hand side then uses ``uheld`` and the held innovation.
 """
 
 from __future__ import annotations
@@ -44,18 +50,24 @@ __all__ = [
     "augmented_error",
     "augmented_input",
     "controller",
+    "delay_line",
+    "feedback",
     "filter_outputs",
     "filter_rhs",
     "gamma_update",
     "innovation",
     "measurement",
     "observer_rhs",
+    "omega_dot_stages",
     "plant_rhs",
+    "predict",
     "process_noise",
+    "quantize",
     "reference_simulate",
     "regressors",
     "rhs",
     "rk4_substep",
+    "sample_start",
     "trace_row",
     "update_direction",
 ]
@@ -63,8 +75,10 @@ __all__ = [
 NTHETA = 8
 # The layout docs/kernel.md describes. A gyrocli/_layout.py with other sizes is a kernel the
 # spec (and so this transcription) does not describe yet: refuse it rather than guess.
-SPEC_NS, SPEC_NP = 53, 46
-NCHECK = 48  # states the divergence check looks at (docs/kernel.md, "One sample k", step 4)
+SPEC_NS, SPEC_NP = 71, 57
+SPEC_MAXDELAY = 8
+_DIAG = np.diag_indices(NTHETA)
+_UPPER = np.triu_indices(NTHETA, 1)  # strictly upper triangle of Gamma, mirrored down
 
 
 @dataclass(frozen=True)
@@ -99,6 +113,19 @@ class Params:
         RK4 sub-steps per sample.
     runaway : float
         Divergence threshold on ``|x|, |y|, |xh|, |yh|``.
+    use_true : bool
+        The controller cancels the true parameters (ideal compensation), on the estimated state.
+    centrifugal, angacc : bool
+        Plant terms ``+ Omega^2 (x, y)`` and ``+ Omega' (y, -x)`` in the accelerations.
+    sampled : bool
+        Sampled mode (DAC zero-order hold, ADC sample-and-hold); False: continuous control.
+    delay : int
+        Sampled mode: computation delay ``d`` in samples (0 .. MAXDELAY).
+    predict, sinc : bool
+        Sampled mode: predict the estimate ``(d + 1/2) dt`` ahead; divide the feedback by
+        ``sinc(w0 dt / 2)``.
+    dac_lsb, dac_fs, adc_lsb, adc_fs : float
+        Converter steps and ranges; an LSB of 0 is an ideal converter.
     """
 
     m: float
@@ -123,6 +150,17 @@ class Params:
     dt: float
     sub: int
     runaway: float
+    use_true: bool
+    centrifugal: bool
+    angacc: bool
+    sampled: bool
+    delay: int
+    predict: bool
+    sinc: bool
+    dac_lsb: float
+    dac_fs: float
+    adc_lsb: float
+    adc_fs: float
 
     @classmethod
     def from_array(cls, p: np.ndarray) -> Params:
@@ -163,7 +201,24 @@ class Params:
             # Stored as a float in ``p``; round rather than truncate so 2.0 - 1 ulp is 2.
             sub=round(float(p[lay.P_SUB])),
             runaway=float(p[lay.P_RUNAWAY]),
+            use_true=bool(p[lay.P_USE_TRUE] != 0.0),
+            centrifugal=bool(p[lay.P_CENTRIFUGAL] != 0.0),
+            angacc=bool(p[lay.P_ANGACC] != 0.0),
+            sampled=bool(p[lay.P_SAMPLED] != 0.0),
+            # Stored as a float, like P_SUB.
+            delay=round(float(p[lay.P_DELAY])),
+            predict=bool(p[lay.P_PREDICT] != 0.0),
+            sinc=bool(p[lay.P_SINC] != 0.0),
+            dac_lsb=float(p[lay.P_DAC_LSB]),
+            dac_fs=float(p[lay.P_DAC_FS]),
+            adc_lsb=float(p[lay.P_ADC_LSB]),
+            adc_fs=float(p[lay.P_ADC_FS]),
         )
+
+    @property
+    def w0(self) -> float:
+        """The controller's reference frequency ``sqrt(w0sq)`` (rad/s)."""
+        return math.sqrt(self.w0sq)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -171,8 +226,37 @@ class Params:
 # ---------------------------------------------------------------------------------------------
 
 
-def controller(th: np.ndarray, obs: np.ndarray, w0sq: float, bx: float, by: float) -> np.ndarray:
-    """Control force of eq. 5, built from the estimates only.
+def feedback(th: np.ndarray, obs: np.ndarray, par: Params) -> np.ndarray:
+    """Feedback part of the control law (eq. 5 without beta) on a state estimate.
+
+    Parameters
+    ----------
+    th : numpy.ndarray
+        Parameter estimates ``th[0..7]``.
+    obs : numpy.ndarray
+        State estimate ``[xh, yh, vxh, vyh]`` (the observer's, or its prediction).
+    par : Params
+        Supplies ``w0sq`` and, with ``P_USE_TRUE``, the true plant the law then cancels.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``[fb_x, fb_y]`` (N).
+    """
+    xh, yh, vxh, vyh = obs
+    if par.use_true:
+        # Ideal compensation: the true parameters, still on the estimated state.
+        fbx = par.dxx * vxh + par.dxy * vyh + par.kxx * xh + par.kxy * yh - par.m * par.w0sq * xh
+        fby = par.dxy * vxh + par.dyy * vyh + par.kxy * xh + par.kyy * yh - par.m * par.w0sq * yh
+        return np.array([fbx, fby])
+    mh = 1.0 / th[7]
+    fbx = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - par.w0sq * xh)
+    fby = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - par.w0sq * yh)
+    return np.array([fbx, fby])
+
+
+def controller(th: np.ndarray, obs: np.ndarray, par: Params, bx: float, by: float) -> np.ndarray:
+    """Continuous-mode control force of eq. 5: the feedback plus beta, outside the bracket.
 
     Parameters
     ----------
@@ -180,25 +264,23 @@ def controller(th: np.ndarray, obs: np.ndarray, w0sq: float, bx: float, by: floa
         Parameter estimates ``th[0..7]``.
     obs : numpy.ndarray
         Observer state ``[xh, yh, vxh, vyh]``.
-    w0sq : float
-        Square of the reference frequency.
+    par : Params
+        Parameters (see :func:`feedback`).
     bx, by : float
-        External force beta, added outside the bracket.
+        External force beta.
 
     Returns
     -------
     numpy.ndarray
         ``[ux, uy]`` (N).
     """
-    xh, yh, vxh, vyh = obs
-    mh = 1.0 / th[7]
-    ux = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - w0sq * xh) + bx
-    uy = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - w0sq * yh) + by
-    return np.array([ux, uy])
+    return feedback(th, obs, par) + np.array([bx, by])
 
 
-def plant_rhs(plant: np.ndarray, u: np.ndarray, omega: float, par: Params) -> np.ndarray:
-    """Time derivative of the true proof mass (eq. 1).
+def plant_rhs(
+    plant: np.ndarray, u: np.ndarray, omega: float, par: Params, omega_dot: float = 0.0
+) -> np.ndarray:
+    """Time derivative of the true proof mass (eq. 1, with the optional extra terms).
 
     Parameters
     ----------
@@ -209,7 +291,9 @@ def plant_rhs(plant: np.ndarray, u: np.ndarray, omega: float, par: Params) -> np
     omega : float
         True angular rate (rad/s).
     par : Params
-        True plant parameters.
+        True plant parameters and the ``P_CENTRIFUGAL``, ``P_ANGACC`` switches.
+    omega_dot : float, optional
+        Angular acceleration Omega' at this instant (rad/s^2), used with ``P_ANGACC``.
 
     Returns
     -------
@@ -219,7 +303,35 @@ def plant_rhs(plant: np.ndarray, u: np.ndarray, omega: float, par: Params) -> np
     x, y, vx, vy = plant
     ax = (u[0] - par.dxx * vx - par.dxy * vy - par.kxx * x - par.kxy * y) / par.m + 2.0 * omega * vy
     ay = (u[1] - par.dxy * vx - par.dyy * vy - par.kxy * x - par.kyy * y) / par.m - 2.0 * omega * vx
+    if par.centrifugal:
+        ax += omega * omega * x
+        ay += omega * omega * y
+    if par.angacc:
+        ax += omega_dot * y
+        ay -= omega_dot * x
     return np.array([vx, vy, ax, ay])
+
+
+def omega_dot_stages(omega3: np.ndarray, h: float) -> np.ndarray:
+    """Omega' at the start, middle and end of a sub-step, from the parabola through them.
+
+    Parameters
+    ----------
+    omega3 : numpy.ndarray
+        ``[O0, O1, O2]``: Omega at the start, the middle and the end of the sub-step.
+    h : float
+        Sub-step length.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``[(-3 O0 + 4 O1 - O2)/h, (O2 - O0)/h, (O0 - 4 O1 + 3 O2)/h]``; RK4's stages 2 and 3
+        both use the middle value.
+    """
+    o0, o1, o2 = (float(v) for v in omega3)
+    return np.array([(-3.0 * o0 + 4.0 * o1 - o2) / h,
+                     (o2 - o0) / h,
+                     (o0 - 4.0 * o1 + 3.0 * o2) / h])
 
 
 def innovation(plant: np.ndarray, obs: np.ndarray, noise: np.ndarray, meas_pos: bool) -> np.ndarray:
@@ -367,16 +479,21 @@ def filter_rhs(
     numpy.ndarray
         Shape (n, 4), the derivative of ``eps``.
     """
-    z = filter_outputs(eps, par.meas_pos)
-    outx, outy = z[0], z[1]
-    epx, epy, evx, evy = eps[:, 0], eps[:, 1], eps[:, 2], eps[:, 3]
-    d = np.empty_like(eps)
-    d[:, 0] = evx - par.g1[0] * outx
-    d[:, 1] = evy - par.g1[1] * outy
-    d[:, 2] = (-th[1] * epx - th[3] * epy - th[4] * evx - th[6] * evy + 2.0 * th[0] * evy
-               - par.g2[0] * outx + psi[0])
-    d[:, 3] = (-th[3] * epx - th[2] * epy - th[6] * evx - th[5] * evy - 2.0 * th[0] * evx
-               - par.g2[1] * outy + psi[1])
+    # The equations are linear in (epx, epy, evx, evy): write them as a 4 x 4 matrix acting
+    # on each row, row by row as in the spec. outx is epx (position mode) or evx (velocity).
+    g1x, g1y = par.g1
+    g2x, g2y = par.g2
+    pos, vel = (1.0, 0.0) if par.meas_pos else (0.0, 1.0)
+    #                 epx               epy               evx                          evy
+    f = np.array([
+        [-g1x * pos,       0.0,              1.0 - g1x * vel,             0.0],           # epx'
+        [0.0,              -g1y * pos,       0.0,                         1.0 - g1y * vel],  # epy'
+        [-th[1] - g2x * pos, -th[3],         -th[4] - g2x * vel,          -th[6] + 2.0 * th[0]],
+        [-th[3],           -th[2] - g2y * pos, -th[6] - 2.0 * th[0],      -th[5] - g2y * vel],
+    ])
+    d = eps @ f.T
+    d[:, 2] += psi[0]   # evx' is driven by psix_j
+    d[:, 3] += psi[1]   # evy' by psiy_j
     return d
 
 
@@ -398,7 +515,7 @@ def augmented_input(psi: np.ndarray, th: np.ndarray, par: Params) -> np.ndarray:
         ``[fx, fy]``.
     """
     q_hat = th / par.s
-    return np.array([np.sum(psi[0] * q_hat), np.sum(psi[1] * q_hat)])
+    return psi @ q_hat
 
 
 def augmented_error(
@@ -425,8 +542,7 @@ def augmented_error(
         ``[ex, ey]`` as the update direction sees them.
     """
     q_hat = th / par.s
-    return np.array([e[0] + xi_out[0] - np.sum(z[0] * q_hat),
-                     e[1] + xi_out[1] - np.sum(z[1] * q_hat)])
+    return e + xi_out - z @ q_hat
 
 
 def update_direction(psi: np.ndarray, z: np.ndarray, e: np.ndarray, par: Params) -> np.ndarray:
@@ -460,35 +576,48 @@ def rhs(
     noise: np.ndarray,
     gamma: np.ndarray,
     par: Params,
+    omega_dot: float = 0.0,
+    e_held: np.ndarray | None = None,
 ) -> np.ndarray:
     """Full right-hand side f(X, Omega, bx, by, nx, ny; Gamma).
 
     Parameters
     ----------
     state : numpy.ndarray
-        The 53-entry state X.
+        The 71-entry state X.
     omega : float
         True angular rate.
     beta : numpy.ndarray
-        ``[bx, by]`` external force.
+        ``[bx, by]`` external force (continuous mode only: sampled mode adds it in step 0).
     noise : numpy.ndarray
-        ``[nx, ny]`` measurement noise, held over the sample.
+        ``[nx, ny]`` measurement noise, held over the sample (continuous mode only).
     gamma : numpy.ndarray
         Shape (8, 8) gain matrix, held over the sample.
     par : Params
         Parameters.
+    omega_dot : float, optional
+        Omega' at this instant (only ``P_ANGACC`` uses it).
+    e_held : numpy.ndarray, optional
+        Sampled mode: the innovation ``[ex_k, ey_k]`` of the sample instant, held over the
+        sample. Required when ``par.sampled``.
 
     Returns
     -------
     numpy.ndarray
-        dX/dt, length 53 (the clock's entry is 0).
+        dX/dt, length 71 (the clock's, uheld's and ubuf's entries are 0).
     """
     plant, obs, th = state[lay.S_PLANT], state[lay.S_OBS], state[lay.S_THETA]
     eps = state[lay.S_EPS].reshape(NTHETA, 4)
     xi = state[lay.S_AUG].reshape(1, 4)
 
-    u = controller(th, obs, par.w0sq, beta[0], beta[1])
-    e = innovation(plant, obs, noise, par.meas_pos)
+    if par.sampled:
+        if e_held is None:
+            raise ValueError("sampled mode needs the held innovation")
+        u = state[lay.S_UHELD].copy()   # the DAC's zero-order hold
+        e = np.asarray(e_held, dtype=np.float64)
+    else:
+        u = controller(th, obs, par, beta[0], beta[1])
+        e = innovation(plant, obs, noise, par.meas_pos)
     psi = regressors(obs, u, par)
     z = filter_outputs(eps, par.meas_pos)
     f_aug = augmented_input(psi, th, par)
@@ -497,13 +626,17 @@ def rhs(
     e_upd = augmented_error(e, xi_out, z, th, par) if par.aug else e
     r = update_direction(psi, z, e_upd, par)
 
-    d = np.empty(lay.NS)
-    d[lay.S_PLANT] = plant_rhs(plant, u, omega, par)
+    d = np.zeros(lay.NS)  # clock, uheld and ubuf: 0 inside RK4
+    d[lay.S_PLANT] = plant_rhs(plant, u, omega, par, omega_dot)
     d[lay.S_OBS] = observer_rhs(obs, th, u, e, par)
     d[lay.S_THETA] = par.s * par.mask * (gamma @ r)
-    d[lay.S_EPS] = filter_rhs(eps, th, psi, par).ravel()
-    d[lay.S_AUG] = filter_rhs(xi, th, f_aug.reshape(2, 1), par).ravel()
-    d[lay.S_CLOCK] = 0.0
+    # The eight regressor filters and the augmented-error filter are the same dynamics with
+    # different inputs: one call on the nine of them (eps rows 0..7, xi row 8; adjacent in X).
+    inputs = np.empty((2, NTHETA + 1))
+    inputs[:, :NTHETA] = psi
+    inputs[:, NTHETA] = f_aug
+    filters = state[lay.S_EPS.start:lay.S_AUG.stop].reshape(NTHETA + 1, 4)
+    d[lay.S_EPS.start:lay.S_AUG.stop] = filter_rhs(filters, th, inputs, par).ravel()
     return d
 
 
@@ -514,13 +647,14 @@ def rk4_substep(
     gamma: np.ndarray,
     h: float,
     par: Params,
+    e_held: np.ndarray | None = None,
 ) -> np.ndarray:
     """One classical RK4 sub-step.
 
     Parameters
     ----------
     state : numpy.ndarray
-        The 53-entry state at the start of the sub-step.
+        The 71-entry state at the start of the sub-step.
     exo3 : numpy.ndarray
         Shape (3, 3): the exo rows at the start, middle and end of the sub-step.
     noise : numpy.ndarray
@@ -531,20 +665,150 @@ def rk4_substep(
         Sub-step length.
     par : Params
         Parameters.
+    e_held : numpy.ndarray, optional
+        Sampled mode: the held innovation of the sample.
 
     Returns
     -------
     numpy.ndarray
         The state at the end of the sub-step (a new array).
     """
-    def f(x: np.ndarray, row: np.ndarray) -> np.ndarray:
-        return rhs(x, row[0], row[1:3], noise, gamma, par)
+    od = omega_dot_stages(exo3[:, 0], h)
 
-    k1 = f(state, exo3[0])
-    k2 = f(state + 0.5 * h * k1, exo3[1])
-    k3 = f(state + 0.5 * h * k2, exo3[1])
-    k4 = f(state + h * k3, exo3[2])
+    def f(x: np.ndarray, row: np.ndarray, omega_dot: float) -> np.ndarray:
+        return rhs(x, row[0], row[1:3], noise, gamma, par, omega_dot, e_held)
+
+    k1 = f(state, exo3[0], od[0])
+    k2 = f(state + 0.5 * h * k1, exo3[1], od[1])
+    k3 = f(state + 0.5 * h * k2, exo3[1], od[1])
+    k4 = f(state + h * k3, exo3[2], od[2])
     return state + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sampled mode: step 0 of a sample
+# ---------------------------------------------------------------------------------------------
+
+
+def quantize(v: np.ndarray, lsb: float, fs: float) -> np.ndarray:
+    """Converter: ``LSB * floor(clip(v, -FS, FS) / LSB + 1/2)``; the identity when LSB = 0.
+
+    Parameters
+    ----------
+    v : numpy.ndarray
+        Values to convert.
+    lsb, fs : float
+        Step and full scale of the converter.
+
+    Returns
+    -------
+    numpy.ndarray
+        The converted values (a new array).
+    """
+    v = np.asarray(v, dtype=np.float64)
+    if lsb == 0.0:
+        return v.copy()
+    return lsb * np.floor(np.clip(v, -fs, fs) / lsb + 0.5)
+
+
+def predict(obs: np.ndarray, par: Params) -> np.ndarray:
+    """The estimate rotated ``tau = (d + 1/2) dt`` ahead along the compensated orbit.
+
+    Per axis ``x <- x cos(w0 tau) + v/w0 sin(w0 tau)``, ``v <- -x w0 sin(w0 tau) +
+    v cos(w0 tau)``: the free motion of the closed loop the controller makes, x'' = -w0^2 x.
+
+    Parameters
+    ----------
+    obs : numpy.ndarray
+        ``[xh, yh, vxh, vyh]`` at the sample instant.
+    par : Params
+        Supplies ``w0``, ``delay`` and ``dt``.
+
+    Returns
+    -------
+    numpy.ndarray
+        The predicted ``[xh, yh, vxh, vyh]``.
+    """
+    xh, yh, vxh, vyh = obs
+    w0 = par.w0
+    tau = (par.delay + 0.5) * par.dt
+    c, s = math.cos(w0 * tau), math.sin(w0 * tau)
+    return np.array([xh * c + vxh / w0 * s,
+                     yh * c + vyh / w0 * s,
+                     -xh * w0 * s + vxh * c,
+                     -yh * w0 * s + vyh * c])
+
+
+def delay_line(state: np.ndarray, u: np.ndarray, par: Params) -> None:
+    """Put the new control through the computation delay line into ``uheld`` (in place).
+
+    d = 0: ``uheld = u``. d > 0: ``uheld = ubuf[0]``, the first d pairs move on by one pair
+    (oldest first) and ``u`` goes into ``ubuf[d-1]``; pairs d..7 are never read or written.
+
+    Parameters
+    ----------
+    state : numpy.ndarray
+        The 71-entry state; its ``uheld`` and ``ubuf`` entries are changed.
+    u : numpy.ndarray
+        ``[ux, uy]`` after the DAC.
+    par : Params
+        Supplies the delay ``d``.
+    """
+    d = par.delay
+    if not 0 <= d <= SPEC_MAXDELAY:
+        raise ValueError(f"P_DELAY must be in 0..{SPEC_MAXDELAY}, got {d}")
+    buf = state[lay.S_UBUF].reshape(SPEC_MAXDELAY, 2)   # a view: writes go to the state
+    if d == 0:
+        state[lay.S_UHELD] = u
+        return
+    state[lay.S_UHELD] = buf[0]
+    buf[: d - 1] = buf[1:d].copy()
+    buf[d - 1] = u
+
+
+def sample_start(
+    state: np.ndarray, exo_row: np.ndarray, noise: np.ndarray, par: Params
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Step 0 of a sample: the reading and, in sampled mode, ADC, held innovation and control.
+
+    Parameters
+    ----------
+    state : numpy.ndarray
+        The 71-entry state at the sample instant; in sampled mode ``uheld`` and ``ubuf`` are
+        updated in place.
+    exo_row : numpy.ndarray
+        Exo row ``2*k*sub`` (the sample instant).
+    noise : numpy.ndarray
+        ``[nx, ny]`` of the sample.
+    par : Params
+        Parameters.
+
+    Returns
+    -------
+    z : numpy.ndarray
+        ``[zx, zy]``, the reading (after the ADC in sampled mode).
+    e_held : numpy.ndarray or None
+        Sampled mode: the innovation held over the sample; None in continuous mode.
+    """
+    plant, obs, th = state[lay.S_PLANT], state[lay.S_OBS], state[lay.S_THETA]
+    z = measurement(plant, noise, par.meas_pos)
+    if not par.sampled:
+        return z, None
+    z = quantize(z, par.adc_lsb, par.adc_fs)
+    e_held = z - (obs[0:2] if par.meas_pos else obs[2:4])
+    est = predict(obs, par) if par.predict else obs.copy()
+    fb = feedback(th, est, par)
+    if par.sinc:
+        half = 0.5 * par.w0 * par.dt
+        fb = fb / (math.sin(half) / half)
+    u = quantize(fb + np.array([exo_row[1], exo_row[2]]), par.dac_lsb, par.dac_fs)
+    delay_line(state, u, par)
+    return z, e_held
+
+
+# ---------------------------------------------------------------------------------------------
+# Once per sample
+# ---------------------------------------------------------------------------------------------
 
 
 def process_noise(clock: float, par: Params) -> np.ndarray:
@@ -588,36 +852,44 @@ def gamma_update(gamma: np.ndarray, z: np.ndarray, clock: float, par: Params) ->
         The updated, exactly symmetric Gamma (a new array).
     """
     g = gamma @ z.T                                   # 8 x 2
-    m = np.diag(1.0 / (par.w * par.dt)) + z @ gamma @ z.T   # 2 x 2
-    new = gamma - g @ np.linalg.inv(m) @ g.T + par.dt * np.diag(process_noise(clock, par))
+    m = np.diag(1.0 / (par.w * par.dt)) + z @ g       # 2 x 2, Z Gamma Z^T
+    (a, b), (c, d) = m
+    m_inv = np.array([[d, -b], [-c, a]]) / (a * d - b * c)
+    new = gamma - g @ m_inv @ g.T
+    new[_DIAG] += par.dt * process_noise(clock, par)
     # Keep the upper triangle and mirror it, as the spec does, so Gamma is exactly symmetric
     # however the products above were rounded.
-    upper = np.triu(new)
-    return upper + np.triu(new, 1).T
+    new[_UPPER[1], _UPPER[0]] = new[_UPPER]
+    return new
 
 
-def trace_row(state: np.ndarray, exo_row: np.ndarray, noise: np.ndarray, par: Params) -> np.ndarray:
+def trace_row(
+    state: np.ndarray, exo_row: np.ndarray, z: np.ndarray, par: Params
+) -> np.ndarray:
     """The 20 trace columns at the start of a sample.
 
     Parameters
     ----------
     state : numpy.ndarray
-        The 53-entry state at the start of the sample.
+        The 71-entry state at the start of the sample, after step 0.
     exo_row : numpy.ndarray
         Exo row ``2*k*sub`` (the start of the sample).
-    noise : numpy.ndarray
-        ``[nx, ny]`` of the sample.
+    z : numpy.ndarray
+        ``[zx, zy]``, the reading of step 0.
     par : Params
         Parameters.
 
     Returns
     -------
     numpy.ndarray
-        Length 20, in the order of ``TRACE_COLUMNS``.
+        Length 20, in the order of ``TRACE_COLUMNS``: ux, uy are eq. 5 with ``exo_row`` in
+        continuous mode, ``uheld`` (after step 0) in sampled mode.
     """
     plant, obs, th = state[lay.S_PLANT], state[lay.S_OBS], state[lay.S_THETA]
-    u = controller(th, obs, par.w0sq, exo_row[1], exo_row[2])
-    z = measurement(plant, noise, par.meas_pos)
+    if par.sampled:
+        u = state[lay.S_UHELD].copy()
+    else:
+        u = controller(th, obs, par, exo_row[1], exo_row[2])
     return np.concatenate([plant, obs, th, u, z])
 
 
@@ -625,10 +897,10 @@ def _diverged(state: np.ndarray, gamma: np.ndarray, par: Params) -> int:
     """Status after a sample (step 4 of the spec).
 
     Non-finite is tested first: a NaN position compares False against the runaway limit, so
-    the order matters only for which code a NaN run reports. The spec names "the 48 states"
-    (0-47); xi and the clock (48-52) are not part of the check.
+    the order matters only for which code a NaN run reports. All NS states are checked (xi,
+    the clock, uheld and the delay line included).
     """
-    if not (np.all(np.isfinite(state[:NCHECK])) and np.all(np.isfinite(np.diag(gamma)))):
+    if not (np.all(np.isfinite(state)) and np.all(np.isfinite(np.diag(gamma)))):
         return lay.STATUS_NONFINITE
     positions = np.abs(np.array([state[0], state[1], state[4], state[5]]))
     if np.any(positions > par.runaway):
@@ -655,7 +927,7 @@ def reference_simulate(
     noise : numpy.ndarray
         Shape (n, 2): measurement noise per sample.
     state : numpy.ndarray
-        Shape (53,); updated in place.
+        Shape (71,); updated in place.
     gamma : numpy.ndarray
         Shape (64,), row-major 8 x 8; updated in place.
     decimate : int, optional
@@ -693,16 +965,18 @@ def reference_simulate(
 
     for k in range(n):
         nk = noise[k]
+        e_row = exo[2 * k * par.sub]
+        z, e_held = sample_start(x, e_row, nk, par)     # step 0
         if k % decimate == 0:
-            trace[k // decimate] = trace_row(x, exo[2 * k * par.sub], nk, par)
-        if par.gain_ls:
+            trace[k // decimate] = trace_row(x, e_row, z, par)
+        if par.gain_ls:                                 # step 1
             z0 = filter_outputs(x[lay.S_EPS].reshape(NTHETA, 4), par.meas_pos)
             g = gamma_update(g, z0, x[lay.S_CLOCK], par)
-        for i in range(par.sub):
+        for i in range(par.sub):                        # step 2
             row = 2 * (k * par.sub + i)
-            x = rk4_substep(x, exo[row:row + 3], nk, g, h, par)
+            x = rk4_substep(x, exo[row:row + 3], nk, g, h, par, e_held)
         x[lay.S_CLOCK] += par.dt  # step 3: once per sample, outside RK4
-        status = _diverged(x, g, par)
+        status = _diverged(x, g, par)                   # step 4
         if status != lay.STATUS_OK:
             steps_done = k + 1
             break
