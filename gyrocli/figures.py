@@ -13,7 +13,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -35,6 +35,27 @@ SIZES: dict[str, tuple[float, float]] = {
     "sweep_heatmap": (14.0, 10.0),
     "sweep_success": (10.0, 6.5),
 }
+# Fixed margins (figure fractions) per figure: a constrained layout gives the same look but
+# doubles the rendering time (it measures every tick label twice), and the paper's run must
+# report in a few seconds.
+def _margins(left: float, right: float, bottom: float, top: float, wspace: float = 0.2,
+             hspace: float = 0.2) -> dict[str, float]:
+    return {"left": left, "right": right, "bottom": bottom, "top": top, "wspace": wspace,
+            "hspace": hspace}
+
+
+MARGINS: dict[str, dict[str, float]] = {
+    "fig06_states": _margins(0.05, 0.99, 0.065, 0.93, 0.2, 0.26),
+    "fig07_parameters": _margins(0.07, 0.99, 0.065, 0.93, 0.28, 0.16),
+    "fig08_orbit": _margins(0.1, 0.97, 0.08, 0.9),
+    "fig09_spectrum": _margins(0.07, 0.99, 0.085, 0.91, hspace=0.13),
+    "fig10_angle": _margins(0.05, 0.99, 0.09, 0.92, 0.11, 0.1),
+    "sweep_dist": _margins(0.06, 0.99, 0.09, 0.94, 0.14, 0.5),
+    "sweep_heatmap": _margins(0.08, 0.99, 0.07, 0.92, 0.18, 0.3),
+    "sweep_success": _margins(0.08, 0.98, 0.1, 0.92),
+}
+MARGINS["fig11_event_parameters"] = MARGINS["fig07_parameters"]
+MARGINS["fig12_event_angle"] = MARGINS["fig10_angle"]
 ENVELOPE_BINS = 1200  # about one bin per pixel column of a panel
 TRUE_COLOR, EST_COLOR, ERR_COLOR, ALT_COLOR = "#1f3b73", "#e07b00", "#b22222", "#2e8b57"
 PARAM_LABELS = {
@@ -78,6 +99,11 @@ class RunData:
         Physical parameters the convergence time is judged on.
     events : list of float
         Times (s) of parameter events (empty when the scenario has none).
+    true_series : dict
+        True physical parameters that change during the run (events or drift), as stored
+        (``true_dxx`` ... in the run file), keyed ``dxx`` ...; the others are constant.
+    drift : bool
+        The scenario has slow drifts of true parameters.
     """
 
     t: np.ndarray
@@ -96,6 +122,27 @@ class RunData:
     convergence_tol: float
     convergence_params: tuple[str, ...]
     events: list[float]
+    true_series: dict[str, np.ndarray] = field(default_factory=dict)
+    drift: bool = False
+
+    @property
+    def changes(self) -> bool:
+        """True parameters change during the run (events or drift): Figs. 11-12 apply."""
+        return bool(self.events or self.drift or self.true_series)
+
+    def phys_true_at(self, name: str) -> np.ndarray | float:
+        """True physical parameter ``name`` at every stored sample (or a constant)."""
+        series = self.true_series.get(name)
+        return self.phys_true[name] if series is None else series
+
+    def theta_true_at(self, key: str) -> np.ndarray | float:
+        """True value of the estimated entry ``key`` (``kxx_m`` ..., ``inv_m``) over time."""
+        m = self.phys_true_at("m")
+        if key == "inv_m":
+            return 1.0 / m
+        if not self.true_series:
+            return self.truth[key]
+        return self.phys_true_at(key.removesuffix("_m")) / m
 
     @property
     def fs(self) -> float:
@@ -113,14 +160,38 @@ class RunData:
 
 
 def new_figure(name: str) -> Figure:
-    """A figure of the registered size for ``name``, on an Agg canvas, constrained layout."""
-    fig = Figure(figsize=SIZES[name], dpi=DPI, layout="constrained")
+    """A figure of the registered size for ``name``, on an Agg canvas.
+
+    Parameters
+    ----------
+    name : str
+        A key of :data:`SIZES`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    fig = Figure(figsize=SIZES[name], dpi=DPI)
     FigureCanvasAgg(fig)
     return fig
 
 
+def grid(fig: Figure, name: str, nrows: int = 1, ncols: int = 1, **kw):
+    """``fig.subplots`` with the registered margins of ``name``."""
+    return fig.subplots(nrows, ncols, gridspec_kw=MARGINS[name], **kw)
+
+
 def png_bytes(fig: Figure) -> bytes:
-    """Render a figure to PNG bytes (no version metadata, so reruns give identical files)."""
+    """Render a figure to PNG bytes (no version metadata, so reruns give identical files).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+
+    Returns
+    -------
+    bytes
+    """
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=DPI, metadata={"Software": None})
     return buf.getvalue()
@@ -135,6 +206,31 @@ def finite(y: np.ndarray) -> np.ndarray:
 def window(t: np.ndarray, t0: float, t1: float) -> slice:
     """The slice of the sorted times ``t`` inside [t0, t1]."""
     return slice(int(np.searchsorted(t, t0, "left")), int(np.searchsorted(t, t1, "right")))
+
+
+def span_in_run(d: RunData, span: tuple[float, float], min_samples: int = 16) -> tuple[float, float, str]:
+    """A metric window clipped to the stored data; the whole run when too little is left.
+
+    Returns
+    -------
+    tuple
+        ``(t0, t1, note)``; the note is empty unless the window had to change (a diverged or
+        short run).
+    """
+    t0, t1 = span
+    t1c = min(t1, d.duration)
+    if window(d.t, t0, t1c).stop - window(d.t, t0, t1c).start >= min_samples:
+        return t0, t1c, "" if t1c >= t1 - 1.5 / d.fs else f" (run ends at {d.duration:.4g} s)"
+    return 0.0, d.duration, f" (run ends at {d.duration:.4g} s, before the {t0:g}-{t1:g} s window: whole run)"
+
+
+def status_suffix(d: RunData) -> str:
+    """Title suffix for a run that did not finish."""
+    status = d.metrics.get("status", "ok")
+    if status == "ok":
+        return ""
+    at = d.metrics.get("diverged_at_s")
+    return f" - run {status.upper()}" + (f" at {at:.4g} s" if isinstance(at, (int, float)) else "")
 
 
 def envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
@@ -248,9 +344,13 @@ def fmt(value, digits: int = 3) -> str:
     return f"{float(value):.{digits}g}"
 
 
+def paper(value) -> str:
+    """`` (paper X)`` for a legend or title, or nothing when the paper gives no value."""
+    return "" if value is None else f" (paper {fmt(value)})"
+
+
 def note(fig: Figure, text: str) -> None:
     """A one-line footnote under the axes (how the data were drawn)."""
-    fig.get_layout_engine().set(rect=(0, 0.025, 1, 0.975))
     fig.text(0.005, 0.005, text, fontsize=8, color="0.35", ha="left", va="bottom")
 
 
@@ -264,9 +364,23 @@ ENVELOPE_NOTE = ("Long traces show the minimum and maximum of the full-rate samp
 
 
 def fig_states(d: RunData) -> Figure:
-    """Fig. 6: true and estimated x, y, x', y'; a zoom on the start; the estimation errors."""
+    """Fig. 6: true and estimated x, y, x', y'; a zoom on the start; the estimation errors.
+
+    Columns: the whole run (min/max bands), the first millisecond sample by sample (where the
+    estimates, started from zero position, can be told apart from the truth), and the error
+    over the first 20 ms with the state-error window shaded and its std beside the paper's.
+
+    Parameters
+    ----------
+    d : RunData
+        The run, from :func:`gyrocli.report.run_data`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = new_figure("fig06_states")
-    axes = fig.subplots(4, 3)
+    axes = grid(fig, "fig06_states", 4, 3)
     rows = [("x", "x_hat", 1e6, "µm", r"$x$"), ("y", "y_hat", 1e6, "µm", r"$y$"),
             ("vx", "vx_hat", 1e3, "mm/s", r"$\dot x$"), ("vy", "vy_hat", 1e3, "mm/s", r"$\dot y$")]
     err_scale = {"x": (1e6, "µm"), "y": (1e6, "µm"), "vx": (1e6, "µm/s"), "vy": (1e6, "µm/s")}
@@ -291,7 +405,7 @@ def fig_states(d: RunData) -> Figure:
         std = d.metrics.get("state_error_std", {}).get(std_key[true])
         ref = d.reference.get(f"state_error_std.{std_key[true]}")
         shade(a_err, (sw[0] * 1e3, sw[1] * 1e3),
-              label=f"std {sw[0]:g}-{sw[1]:g} s: {fmt(std)} {eu} (paper {fmt(ref)})")
+              label=f"std {sw[0]:g}-{sw[1]:g} s: {fmt(std)} {eu}{paper(ref)}")
         trace(a_err, t[err_span] * 1e3, err[err_span], color=ERR_COLOR, label="estimated - true")
         lim = robust_limits(err[settled])
         if lim:
@@ -306,7 +420,7 @@ def fig_states(d: RunData) -> Figure:
     axes[0, 2].set_title("estimation error (y range: central 99.9 % after 1 ms)")
     for c, xl in enumerate(("time (s)", "time (ms)", "time (ms)")):
         axes[-1, c].set_xlabel(xl)
-    fig.suptitle("Fig. 6 - proof-mass positions and velocities: true, estimated, error")
+    fig.suptitle("Fig. 6 - proof-mass positions and velocities: true, estimated, error" + status_suffix(d))
     note(fig, ENVELOPE_NOTE)
     return fig
 
@@ -321,14 +435,33 @@ def _omega_lowpassed(d: RunData, omega_hat_dps: np.ndarray) -> np.ndarray | None
     return signal.sosfiltfilt(sos, good, padlen=padlen)
 
 
-def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None = None) -> Figure:
+def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None = None,
+                   nominal: bool = False) -> Figure:
     """Fig. 7 (or 11): the eight estimated parameters, seven of them normalised by the truth.
 
     The rate panel shows the estimate against the true rate in deg/s, since the true rate is
-    zero before the rotation starts and a ratio would be meaningless.
+    zero before the rotation starts and a ratio would be meaningless. The last panel is the
+    physical parameters' relative error on a log scale, with the convergence tolerance.
+
+    Parameters
+    ----------
+    d : RunData
+        The run, from :func:`gyrocli.report.run_data`.
+    name : str
+        Registered figure name (``fig07_parameters`` or ``fig11_event_parameters``).
+    title : str, optional
+        Figure title.
+    nominal : bool
+        Normalise by the nominal (initial) true values and draw the true value too, so that
+        parameter events and drifts show as the true value moving (Fig. 11). Otherwise each
+        estimate is divided by the true value at the same instant (Fig. 7).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig = new_figure(name)
-    axes = fig.subplots(3, 3, sharex=True).ravel()
+    axes = grid(fig, name, 3, 3, sharex=True).ravel()
     t = d.t
     paper_conv = d.reference.get("convergence_time_s")
     ours_conv = d.metrics.get("convergence_time_s")
@@ -354,8 +487,8 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
               label=rf"$\hat\Omega$ low-passed ({d.lpf_cutoff_hz:g} Hz, zero-phase)")
     trace(ax, t, np.degrees(d.traces["omega"]), color=TRUE_COLOR, lw=1.2, label=r"true $\Omega$")
     std = d.metrics.get("omega_error_std_dps")
-    ax.set_title(rf"$\Omega$: error std {pw[0]:g}-{pw[1]:g} s = {fmt(std)} deg/s "
-                 f"(paper {fmt(d.reference.get('omega_error_std_dps'))})", fontsize=9)
+    ax.set_title(rf"$\Omega$: error std {pw[0]:g}-{pw[1]:g} s = {fmt(std)} deg/s"
+                 + paper(d.reference.get("omega_error_std_dps")), fontsize=9)
     lim = robust_limits(om_hat[window(t, min(pw[0], d.duration / 2), d.duration)], q=0.998)
     true_peak = float(np.nanmax(np.abs(np.degrees(d.traces["omega"])))) if t.size else 0.0
     if lim:
@@ -368,14 +501,27 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
                "dxy_m": "dxy", "inv_m": "m"}
     for ax, (key, label) in zip(axes[1:8], PARAM_LABELS.items()):
         guides(ax)
-        truth = d.truth[key]
-        ratio = d.traces[f"{key}_hat"] / truth if truth else d.traces[f"{key}_hat"]
-        ax.axhline(1.0, color=TRUE_COLOR, lw=1.2, label="true (= 1)")
-        trace(ax, t, ratio, color=EST_COLOR, label="estimated / true")
+        est = d.traces[f"{key}_hat"]
+        if nominal:
+            # Fig. 11: estimate and truth both over the nominal (t = 0) truth, so a change
+            # of the true value shows as a step that the estimate should follow.
+            ref = d.truth[key]
+            true_t = np.broadcast_to(d.theta_true_at(key), d.t.shape)
+            if ref:
+                trace(ax, t, true_t / ref, color=TRUE_COLOR, lw=1.4, label="true / nominal")
+                trace(ax, t, est / ref, color=EST_COLOR, label="estimated / nominal")
+            ax.set_ylabel(f"{label} / nominal")
+        elif d.truth[key]:
+            ax.axhline(1.0, color=TRUE_COLOR, lw=1.2, label="true (= 1)")
+            trace(ax, t, est / d.theta_true_at(key), color=EST_COLOR, label="estimated / true")
+            ax.set_ylabel(f"{label} estimate / true")
+        if not d.truth[key]:  # a parameter that is truly zero (e.g. kxy = 0) cannot be normalised
+            ax.axhline(0.0, color=TRUE_COLOR, lw=1.2, label="true (= 0)")
+            trace(ax, t, est, color=EST_COLOR, label="estimated")
+            ax.set_ylabel(f"{label} estimate (SI)")
         p = phys_of[key]
-        ax.set_title(f"{label}: rms rel. error of {p} = {fmt(rel.get(p))} "
-                     f"(paper {fmt(d.reference.get(f'param_rel_error.{p}'))})", fontsize=9)
-        ax.set_ylabel(f"{label} estimate / true")
+        ax.set_title(f"{label}: rms rel. error of {p} = {fmt(rel.get(p))}"
+                     + paper(d.reference.get(f"param_rel_error.{p}")), fontsize=9)
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.legend(fontsize=7, loc="best")
 
@@ -387,8 +533,8 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     guides(ax)
     colors = ["#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02", "#a6761d"]
     for p, c in zip(PHYS_ORDER, colors):
-        true_p = d.phys_true[p]
-        err = np.abs(phys_hat[p] / true_p - 1.0) if true_p else np.abs(phys_hat[p])
+        true_p = d.phys_true_at(p)
+        err = np.abs(phys_hat[p] / true_p - 1.0) if np.all(true_p) else np.abs(phys_hat[p])
         err = np.clip(finite(err), 1e-9, None)
         tt, hi = upper_envelope(t, err)
         bold = p in d.convergence_params
@@ -403,7 +549,8 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
         ax.set_xlim(0, d.duration)
     for ax in axes[6:]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(title or "Fig. 7 - the eight estimated parameters (grey: parameter-error window)")
+    fig.suptitle((title or "Fig. 7 - the eight estimated parameters (grey: parameter-error window)")
+                 + status_suffix(d))
     note(fig, ENVELOPE_NOTE)
     return fig
 
@@ -417,9 +564,22 @@ def orbit_window(d: RunData) -> tuple[float, float]:
 
 
 def fig_orbit(d: RunData) -> Figure:
-    """Fig. 8: the compensated (true) proof-mass trajectory in the x-y plane, coloured by time."""
+    """Fig. 8: the compensated (true) proof-mass trajectory in the x-y plane, coloured by time.
+
+    Every stored sample of :func:`orbit_window` is drawn (10 000 segments for the paper's
+    0.7-0.75 s at 200 kHz).
+
+    Parameters
+    ----------
+    d : RunData
+        The run, from :func:`gyrocli.report.run_data`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = new_figure("fig08_orbit")
-    ax = fig.subplots()
+    ax = grid(fig, "fig08_orbit")
     t0, t1 = orbit_window(d)
     s = window(d.t, t0, t1)
     x, y, tt = d.traces["x"][s] * 1e6, d.traces["y"][s] * 1e6, d.t[s]
@@ -441,7 +601,7 @@ def fig_orbit(d: RunData) -> Figure:
     ax.set_xlabel(r"$x$ (µm)")
     ax.set_ylabel(r"$y$ (µm)")
     ax.grid(True, lw=0.3)
-    fig.suptitle("Fig. 8 - compensated proof-mass trajectory (true x, y, every sample)")
+    fig.suptitle("Fig. 8 - compensated proof-mass trajectory (true x, y, every sample)" + status_suffix(d))
     return fig
 
 
@@ -469,13 +629,23 @@ def fig_spectrum(d: RunData) -> Figure:
     """Fig. 9: spectrum of phi over the angle window before and after the scenario's low-pass.
 
     "After" is the stored, full-rate phi run through the scenario's Butterworth (causal, as
-    in the sensor, started at rest on the first sample) over the whole run, then windowed.
+    in the sensor, started in steady state on the first sample) over the whole run, then
+    windowed. The expected groups of eq. 9 are marked: w0 -+ beta (F2H) and 2 w0 (F1H).
+
+    Parameters
+    ----------
+    d : RunData
+        The run, from :func:`gyrocli.report.run_data`.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig = new_figure("fig09_spectrum")
-    a_before, a_after = fig.subplots(2, 1, sharex=True, sharey=True)
+    a_before, a_after = grid(fig, "fig09_spectrum", 2, 1, sharex=True, sharey=True)
     phi = np.nan_to_num(finite(d.traces["phi"]))
     fs = d.fs
-    t0, t1 = d.windows["angle"]
+    t0, t1, span_note = span_in_run(d, d.windows["angle"])
     s = window(d.t, t0, t1)
     notes = []
     if d.lpf_cutoff_hz < fs / 2:
@@ -518,14 +688,43 @@ def fig_spectrum(d: RunData) -> Figure:
         ins.tick_params(labelsize=6.5)
         ins.set_title(f"0-{2.0 * d.lpf_cutoff_hz:g} Hz", fontsize=7, pad=2)
         ins.grid(True, lw=0.3)
-    a_before.set_title(f"before the low-pass ({t0:g}-{t1:g} s, Hann window, "
+    a_before.set_title(f"before the low-pass ({t0:.4g}-{t1:.4g} s{span_note}, Hann window, "
                        f"{1.0 / max(t1 - t0, 1e-12):.2g} Hz resolution)", fontsize=9)
     a_after.set_title("after the low-pass" + (f" - {'; '.join(notes)}" if notes else ""), fontsize=9)
     a_after.set_xlabel("frequency (kHz)")
     a_after.set_xlim(0, f_max / 1e3)
-    fig.suptitle("Fig. 9 - frequency content of the estimated angle before and after the low-pass")
+    fig.suptitle("Fig. 9 - frequency content of the estimated angle before and after the low-pass"
+                 + status_suffix(d))
     note(fig, "Peak-preserving: each pixel column shows the largest spectral line in it.")
     return fig
+
+
+def compensated_error(d: RunData) -> np.ndarray:
+    """Angle error after the lag shift at every stored sample: measured(t) - true(t - lag)."""
+    lag = float(d.metrics.get("lag_s") or 0.0)
+    true = finite(d.traces["angle_true"])
+    return finite(d.traces["angle_measured"]) - np.interp(d.t - lag, d.t, true, left=np.nan)
+
+
+def event_bias(d: RunData, settle_s: float = 0.1) -> tuple[float, float] | None:
+    """Mean lag-shifted angle error just before the first event and after it has settled.
+
+    Returns
+    -------
+    tuple of float or None
+        ``(before, after)`` in degrees: means over ``[e - settle_s, e)`` and
+        ``[e + settle_s, end]``; None without events or without data on either side.
+    """
+    if not d.events:
+        return None
+    e = min(d.events)
+    err = compensated_error(d)
+    before = err[window(d.t, e - settle_s, e - 0.5 / d.fs)]
+    after = err[window(d.t, e + settle_s, d.duration)]
+    before, after = before[np.isfinite(before)], after[np.isfinite(after)]
+    if not before.size or not after.size:
+        return None
+    return float(before.mean()), float(after.mean())
 
 
 def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
@@ -535,10 +734,25 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
     The compensated error is ``angle_measured(t) - angle_true(t - lag)`` with the filter's lag
     ``metrics['lag_s']``; the rate-integration error is taken relative to its value at the
     start of the window, as the metric ``rate_integration_error_max_deg`` is.
+
+    Parameters
+    ----------
+    d : RunData
+        The run, from :func:`gyrocli.report.run_data`.
+    name : str
+        Registered figure name (``fig10_angle`` or ``fig12_event_angle``).
+    title : str, optional
+        Figure title.
+    span : tuple of float, optional
+        Time span (s); default the angle window.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig = new_figure(name)
-    (a_ang, a_int), (a_err, a_ierr) = fig.subplots(2, 2, sharex=True)
-    t0, t1 = span or d.windows["angle"]
+    (a_ang, a_int), (a_err, a_ierr) = grid(fig, name, 2, 2, sharex=True)
+    t0, t1, span_note = span_in_run(d, span or d.windows["angle"])
     s = window(d.t, t0, t1)
     t = d.t[s]
     lag = float(d.metrics.get("lag_s") or 0.0)
@@ -553,14 +767,21 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
     trace(a_ang, t - lag, meas[s], color=EST_COLOR, lw=0.8, ls="--",
           label=f"direct angle shifted by the lag ({lag * 1e3:.2f} ms)")
     a_ang.set_ylabel("angle (deg)")
-    a_ang.set_title("direct angle measurement (offset removed over the window)", fontsize=9)
+    a_ang.set_title("direct angle measurement (offset removed over the window)" + span_note, fontsize=9)
 
     std = d.metrics.get("angle_error_std_deg")
     trace(a_err, t, unc, color="0.55", label=f"without the lag shift (std "
           f"{fmt(d.metrics.get('angle_error_std_uncompensated_deg'))} deg)")
-    trace(a_err, t, comp, color=ERR_COLOR, label=f"lag-shifted: std {fmt(std)} deg "
-          f"(paper {fmt(d.reference.get('angle_error_std_deg'))})")
+    trace(a_err, t, comp, color=ERR_COLOR, label=f"lag-shifted: std {fmt(std)} deg"
+          + paper(d.reference.get("angle_error_std_deg")))
     a_err.axhline(0, color="k", lw=0.5)
+    bias = event_bias(d) if any(t0 < e < t1 for e in d.events) else None
+    if bias is not None:
+        e = min(d.events)
+        a_err.hlines(bias[0], max(t0, e - 0.1), e, color="purple", lw=2.0,
+                     label=f"mean before the event {bias[0]:+.3g} deg")
+        a_err.hlines(bias[1], e + 0.1, t1, color="purple", lw=2.0, ls="--",
+                     label=f"mean after it settles {bias[1]:+.3g} deg (bias {bias[1] - bias[0]:+.3g} deg)")
     a_err.set_ylabel("angle error (deg)")
     lim = robust_limits(np.concatenate([comp, unc]))
     if lim:
@@ -576,8 +797,8 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
     a_int.set_title("integrating the estimated rate", fontsize=9)
     ierr = (rate_int - first) - (true[s] - true0)
     mx = d.metrics.get("rate_integration_error_max_deg")
-    trace(a_ierr, t, ierr, color=ALT_COLOR, label=f"error, max |.| = {fmt(mx)} deg "
-          f"(paper {fmt(d.reference.get('rate_integration_error_max_deg'))})")
+    trace(a_ierr, t, ierr, color=ALT_COLOR, label=f"error, max |.| = {fmt(mx)} deg"
+          + paper(d.reference.get("rate_integration_error_max_deg")))
     a_ierr.axhline(0, color="k", lw=0.5)
     a_ierr.set_ylabel("angle error (deg)")
     for ax in (a_ang, a_int, a_err, a_ierr):
@@ -587,24 +808,38 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
         ax.set_xlim(t0, t1)
     a_err.set_xlabel("time (s)")
     a_ierr.set_xlabel("time (s)")
-    fig.suptitle(title or "Fig. 10 - angle: direct measurement (left) and integrated rate (right)")
+    fig.suptitle((title or "Fig. 10 - angle: direct measurement (left) and integrated rate (right)")
+                 + status_suffix(d))
     note(fig, ENVELOPE_NOTE)
     return fig
 
 
 def run_figures(d: RunData) -> list[tuple[str, Figure]]:
-    """All run figures in report order: Figs. 6-10, and 11-12 when the scenario has events."""
+    """All run figures in report order: Figs. 6-10, and 11-12 when the run has events.
+
+    Parameters
+    ----------
+    d : RunData
+        The run, from :func:`gyrocli.report.run_data`.
+
+    Returns
+    -------
+    list of (str, Figure)
+        File stem and figure.
+    """
     figs = [("fig06_states", fig_states(d)), ("fig07_parameters", fig_parameters(d)),
             ("fig08_orbit", fig_orbit(d)), ("fig09_spectrum", fig_spectrum(d)),
             ("fig10_angle", fig_angle(d))]
-    if d.events:
+    if d.changes:
+        what = ", ".join(f"{e:g} s" for e in d.events) or "drift"
+        first = min(d.events) if d.events else 0.0
         figs.append(("fig11_event_parameters", fig_parameters(
             d, "fig11_event_parameters",
-            "Fig. 11 - the estimated parameters across the parameter events (normalised by the "
-            "scenario's nominal values)")))
+            f"Fig. 11 - the estimated parameters across the parameter changes ({what}), "
+            "over their nominal values", nominal=True)))
         figs.append(("fig12_event_angle", fig_angle(
-            d, "fig12_event_angle", "Fig. 12 - the angle across the parameter events",
-            span=(0.0, d.duration))))
+            d, "fig12_event_angle", f"Fig. 12 - the angle across the parameter changes ({what})",
+            span=(max(0.0, first - 0.2), d.duration))))
     return figs
 
 
@@ -615,6 +850,8 @@ def run_figures(d: RunData) -> list[tuple[str, Figure]]:
 def _point_labels(points: Sequence[dict], keys: Sequence[str]) -> list[str]:
     if not keys:
         return ["all runs"] * len(points)
+    if len(keys) == 1:  # the axis label names the key
+        return [str(p[keys[0]]) for p in points]
     short = [k.split(".")[-1] for k in keys]
     return ["\n".join(f"{s}={p[k]}" for s, k in zip(short, keys)) for p in points]
 
@@ -641,12 +878,16 @@ def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
         Figure title.
     reference : dict, optional
         The paper's values (flattened keys), drawn as a dashed line.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig = new_figure("sweep_dist")
     n = len(metrics)
     cols = 2 if n > 1 else 1
     rows = math.ceil(n / cols)
-    axes = np.atleast_1d(fig.subplots(rows, cols, squeeze=False).ravel())
+    axes = grid(fig, "sweep_dist", rows, cols, squeeze=False).ravel()
     labels = _point_labels([g[0] for g in groups], keys)
     rng = np.random.default_rng(0)  # fixed jitter: identical files on every rerun
     for ax, metric in zip(axes, metrics):
@@ -666,9 +907,15 @@ def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
             ax.legend(fontsize=7, loc="best")
         if _log_ok(data + ([np.array([ref], dtype=float)] if isinstance(ref, (int, float)) else [])):
             ax.set_yscale("log")
+        # Rotate the tick labels only when their longest line would not fit its slot.
+        slot_px = SIZES["sweep_dist"][0] * DPI * 0.93 / cols / max(len(pos), 1)
+        longest = max((len(line) for lb in labels for line in lb.split("\n")), default=0)
+        long = longest * 4.8 > slot_px
         ax.set_xticks(pos, labels if len(pos) <= 12 else [lb.replace("\n", " ") for lb in labels],
-                      fontsize=7, rotation=0 if len(pos) <= 6 else 60)
+                      fontsize=7, rotation=60 if long else 0)
         ax.set_xlim(0.4, len(pos) + 0.6)
+        if len(keys) == 1:
+            ax.set_xlabel(keys[0], fontsize=8)
         ax.set_ylabel(metric, fontsize=8)
         ax.grid(True, lw=0.3, axis="y")
     for ax in axes[n:]:
@@ -681,12 +928,26 @@ def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
 
 def fig_sweep_heatmap(keys: tuple[str, str], values: tuple[list, list],
                       panels: Sequence[tuple[str, np.ndarray]]) -> Figure:
-    """Heatmaps over a two-key grid: one panel per (title, matrix[len(values[1]), len(values[0])])."""
+    """Heatmaps over a two-key grid, each cell annotated with its value.
+
+    Parameters
+    ----------
+    keys : tuple of str
+        The x and y keys.
+    values : tuple of list
+        Their values, in order.
+    panels : sequence of (str, ndarray)
+        Title and matrix of shape ``(len(values[1]), len(values[0]))``; NaN cells are blank.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     fig = new_figure("sweep_heatmap")
     n = len(panels)
     cols = 2 if n > 1 else 1
     rows = math.ceil(n / cols)
-    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    axes = grid(fig, "sweep_heatmap", rows, cols, squeeze=False).ravel()
     for ax, (name, z) in zip(axes, panels):
         z = np.asarray(z, dtype=float)
         masked = np.ma.masked_invalid(z)
@@ -720,9 +981,13 @@ def fig_sweep_success(key: str, curves: Sequence[tuple[str, np.ndarray, np.ndarr
         Per curve: x positions, successes and runs per point; 95 % Wilson intervals are drawn.
     categorical : list of str, optional
         Tick labels when the key's values are not numbers (x is then 0, 1, ...).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
     """
     fig = new_figure("sweep_success")
-    ax = fig.subplots()
+    ax = grid(fig, "sweep_success")
     xs_all = np.concatenate([np.asarray(c[1], dtype=float) for c in curves]) if curves else np.zeros(0)
     span = float(np.ptp(xs_all)) if xs_all.size else 0.0
     for j, (label, x, k, n) in enumerate(curves):

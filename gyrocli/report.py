@@ -194,21 +194,31 @@ def _emit_figures(figs, out_dir: Path, fmt: str, files: list[Path]) -> list[tupl
 # Runs
 
 
-def event_times(scenario: Scenario) -> list[float]:
-    """Times (s) of the scenario's parameter events; empty when it has none.
+def event_times(scenario) -> list[float]:
+    """Times (s) of the scenario's parameter events (``plant.events``); empty when none.
 
-    The scenario model has no ``events`` block yet; when one is added (a list of timed
-    parameter changes), any entry with a time under one of the usual names is picked up, so
-    Figs. 11-12 appear without changes here.
+    Any entry with a time under one of the usual names (``time_s``, ``at_s`` ...) counts,
+    whether it is a model or a mapping, and whether the list sits under ``plant`` or at the
+    top level, so the hook does not depend on one spelling.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The run's scenario.
+
+    Returns
+    -------
+    list of float
+        Sorted, without duplicates.
     """
-    events = getattr(scenario, "events", None) or []
-    times = []
+    events = list(getattr(getattr(scenario, "plant", None), "events", None) or [])
+    events += list(getattr(scenario, "events", None) or [])
+    times = set()
     for ev in events:
-        get = ev.get if isinstance(ev, dict) else (lambda k, _e=ev: getattr(_e, k, None))
-        for key in ("at_s", "time_s", "t_s", "start_s", "time", "t"):
-            value = get(key)
-            if isinstance(value, (int, float)) and math.isfinite(value):
-                times.append(float(value))
+        for key in ("time_s", "at_s", "t_s", "start_s", "time", "t"):
+            value = ev.get(key) if isinstance(ev, dict) else getattr(ev, key, None)
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+                times.add(float(value))
                 break
     return sorted(times)
 
@@ -244,13 +254,17 @@ def run_data(path: str | Path):
     tuple
         ``(RunFile, RunData)``.
     """
+    import h5py
+
     from .figures import RunData
     from .simulate import true_theta
     from .store import read_run
 
     path = Path(path)
     check_run_file(path)
-    run = read_run(path, signals=RUN_SIGNALS)
+    with h5py.File(path, "r") as f:
+        changing = tuple(f"true_{k}" for k in PARAM_NAMES if f"true_{k}" in f)
+    run = read_run(path, signals=RUN_SIGNALS + changing)
     sc = run.scenario
     theta = true_theta(sc)
     names = ("omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m")
@@ -272,6 +286,9 @@ def run_data(path: str | Path):
         convergence_tol=sc.metrics.convergence_tol,
         convergence_params=tuple(sc.metrics.convergence_params),
         events=event_times(sc),
+        true_series={name.removeprefix("true_"): np.asarray(run.traces[name], dtype=float)
+                     for name in changing},
+        drift=bool(getattr(sc.plant, "drift", None)),
     )
     return run, data
 
@@ -363,7 +380,7 @@ def html_figure(name: str, png: bytes, caption_html: str) -> str:
 
 def run_facts(d) -> dict[str, list[str]]:
     """Per figure, sentences of what our run shows, with numbers, for the captions."""
-    from .figures import amplitude_spectrum, fmt, spectrum_groups, window
+    from .figures import amplitude_spectrum, event_bias, fmt, span_in_run, spectrum_groups, window
 
     m, ref = d.metrics, d.reference
     sw = d.windows["state"]
@@ -384,9 +401,9 @@ def run_facts(d) -> dict[str, list[str]]:
         ", ".join(f"{p} {fmt(pr.get(p))} (paper {fmt(ref.get(f'param_rel_error.{p}'))})" for p in PARAM_NAMES)
         + f"; rate error std {fmt(m.get('omega_error_std_dps'))} deg/s (paper 226.3)."]
     facts["fig08_orbit"] = ["True (compensated) x, y, every stored sample."]
-    t0, t1 = d.windows["angle"]
+    t0, t1, _ = span_in_run(d, d.windows["angle"])
     s = window(d.t, t0, t1)
-    f, amp = amplitude_spectrum(d.traces["phi"][s], d.fs)
+    f, amp = amplitude_spectrum(np.nan_to_num(d.traces["phi"][s]), d.fs)
     found = []
     for fg, _ in spectrum_groups(d):
         band = (f > fg - 250) & (f < fg + 250)
@@ -405,10 +422,17 @@ def run_facts(d) -> dict[str, list[str]]:
         f"{fmt(m.get('angle_error_std_deg'))} deg (paper 0.23), without the shift "
         f"{fmt(m.get('angle_error_std_uncompensated_deg'))} deg; integrated-rate error max "
         f"{fmt(m.get('rate_integration_error_max_deg'))} deg over {t0:g}-{t1:g} s (paper 1.5).")]
-    if d.events:
-        ev = ", ".join(f"{e:g} s" for e in d.events)
-        facts["fig11_event_parameters"] = [f"Parameter events at {ev}; ratios use the nominal values."]
-        facts["fig12_event_angle"] = [f"Parameter events at {ev}."]
+    if d.changes:
+        ev = ", ".join(f"{e:g} s" for e in d.events) or "none (drift only)"
+        changed = ", ".join(sorted(d.true_series)) or "-"
+        facts["fig11_event_parameters"] = [
+            (f"Parameter events at {ev}; true values that change: {changed}. Estimates and truth "
+            "are both divided by the nominal (t = 0) true value.")]
+        bias = event_bias(d)
+        facts["fig12_event_angle"] = [f"Parameter events at {ev}." + (
+            f" Mean lag-shifted angle error 0.1 s before the first event {bias[0]:+.3g} deg, "
+            f"from 0.1 s after it to the end {bias[1]:+.3g} deg: a bias of {bias[1] - bias[0]:+.3g} deg "
+            "(the paper reports a bias, without a figure)." if bias else "")]
     return facts
 
 
