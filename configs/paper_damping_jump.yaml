@@ -7,6 +7,14 @@ plant:
     - {time_s: 0.5, parameter: dxx, scale: 2.0}
     - {time_s: 0.5, parameter: dyy, scale: 2.0}
     - {time_s: 0.5, parameter: dxy, scale: 2.0}
+observer:
+  # The default process noise fades away (tau 0.1 s), after which the estimates cannot follow
+  # a change any more: the angle then breaks down after the jump. Here it stays on, larger
+  # for the damping terms that jump (measured: angle error std 2.6 deg against 160 deg with
+  # the fading default; see the README).
+  process_noise_decay_s: 0.0
+  process_noise: {omega: 1.0e4, kxx_m: 1.0e-4, kyy_m: 1.0e-4, kxy_m: 1.0e-4, inv_m: 1.0e-4,
+                  dxx_m: 1.0e-2, dyy_m: 1.0e-2, dxy_m: 1.0e-2}
 metrics:
   angle_window: [0.5, 1.0]
   param_window: [0.7, 1.0]
