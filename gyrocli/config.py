@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Optional, Union
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .ekf import EkfSettings
 
@@ -180,6 +180,12 @@ ParamMap = dict[Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"], float]
 THETA_KEYS = Literal["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"]
 
 
+GAMMA0_DEFAULT = {"omega": 1.0, "kxx_m": 1e-6, "kyy_m": 1e-6, "kxy_m": 1e-6,
+                  "dxx_m": 1e-6, "dyy_m": 1e-6, "dxy_m": 1e-6, "inv_m": 1e-6}
+PROCESS_NOISE_DEFAULT = {"omega": 1.0e4, "kxx_m": 1e-3, "kyy_m": 1e-3, "kxy_m": 1e-3,
+                         "dxx_m": 1e-3, "dyy_m": 1e-3, "dxy_m": 1e-3, "inv_m": 1e-3}
+
+
 class Observer(_Block):
     kind: Literal["lyapunov", "ekf"] = Field(
         "lyapunov", description="observer: lyapunov (the paper's) or ekf (extended Kalman filter, fading memory)")
@@ -197,13 +203,13 @@ class Observer(_Block):
         description="update direction: the paper's regressor*innovation, the filtered regressor, "
         "or the filtered regressor on the augmented error")
     gamma0: Union[Positive, dict[THETA_KEYS, Positive]] = Field(
-        default_factory=lambda: {"omega": 1.0, "kxx_m": 1e-6, "kyy_m": 1e-6, "kxy_m": 1e-6,
-                                 "dxx_m": 1e-6, "dyy_m": 1e-6, "dxy_m": 1e-6, "inv_m": 1e-6},
-        description="initial Gamma diagonal, scaled coordinates (one number or per parameter)")
+        default_factory=lambda: dict(GAMMA0_DEFAULT),
+        description="initial Gamma diagonal, scaled coordinates (one number, or per parameter: "
+        "the ones not named keep their default)")
     process_noise: dict[THETA_KEYS, NonNegative] = Field(
-        default_factory=lambda: {"omega": 1.0e4, "kxx_m": 1e-3, "kyy_m": 1e-3, "kxy_m": 1e-3,
-                                 "dxx_m": 1e-3, "dyy_m": 1e-3, "dxy_m": 1e-3, "inv_m": 1e-3},
-        description="diagonal added to Gamma per second (scaled units): a random walk per estimate")
+        default_factory=lambda: dict(PROCESS_NOISE_DEFAULT),
+        description="diagonal added to Gamma per second (scaled units): a random walk per estimate "
+        "(the ones not named keep their default)")
     process_noise_decay_s: NonNegative = Field(
         0.1, description="time constant of the fading of the process noise on all but omega (s); 0: constant")
     assumed_sigma: Optional[Positive] = Field(
@@ -212,6 +218,15 @@ class Observer(_Block):
     adapt: list[THETA_KEYS] = Field(
         default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],
         description="which estimates adapt; the others stay at their initial value")
+    @field_validator("gamma0", "process_noise", mode="before")
+    @classmethod
+    def _merge_with_defaults(cls, value, info):
+        # `--set observer.process_noise.omega=1e5` must not silently zero the other entries.
+        if isinstance(value, dict):
+            default = GAMMA0_DEFAULT if info.field_name == "gamma0" else PROCESS_NOISE_DEFAULT
+            return {**default, **value}
+        return value
+
     initial_state: Literal["measured", "zero", "true"] = Field(
         "measured",
         description="initial state estimate: measured velocity and zero position, all zero, or the true state")
