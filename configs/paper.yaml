@@ -31,6 +31,12 @@ excitation:
 observer:
   kind: lyapunov
   initial_error: 0.2
+  # Not given by the paper (l31, l42 "can be any positive numbers"); chosen by the gain sweep
+  # configs/sweep_gains.yaml (20 seeds per point, README): a lower gain on the x axis and a
+  # faster random walk on Omega halve the median angle error of the symmetric default.
+  l31: 5.0e3          # 1/s
+  l42: 1.0e4          # 1/s
+  process_noise: {omega: 3.0e4}   # (rad/s)^2/s in the scaled units; others keep their default
 controller:
   w0_hz: 3200.0
 angle:
