@@ -40,7 +40,7 @@ def sweep(
         "-o", "--out", help="Output folder (default runs/SWEEP-NAME).")] = None,
     workers: Annotated[int | None, typer.Option(
         "--workers", "-j", min=1,
-        help="Processes (default: one per core); 1 runs here. With --scheduler local: "
+        help="Worker processes (default: one per core). With --scheduler local: "
              "the LocalCluster's workers.")] = None,
     scheduler: Annotated[str | None, typer.Option(
         "--scheduler", help="Dask: 'local' starts a LocalCluster; an address "

@@ -12,9 +12,9 @@ A sweep file names a base scenario and says what varies::
       plant.kxx: {dist: normal, rel_std: 0.05}
 
 Every run is plain data: the resolved scenario (a JSON-able mapping, its ``seed`` set) and
-the path of its own HDF5 file. :func:`execute` runs one such task in any process and
-returns its metrics, so the same task runs on this process, a local process pool or a Dask
-cluster with bit-identical metrics.
+the path of its own HDF5 file. :func:`execute` runs one such task in any process, writes its
+file and returns its metrics, so the same task gives bit-identical metrics on a local
+process pool (one single-threaded process per core) or on Dask workers (one thread each).
 
 Seeds. A count ``n`` gives the first ``n`` distinct 32-bit words of
 ``SeedSequence(seed).generate_state``: growing the count keeps the earlier seeds, and each
@@ -45,12 +45,11 @@ import multiprocessing
 import os
 import re
 import signal
-import sys
 import time
 import uuid
 import zlib
 from collections.abc import Callable, Iterable, Iterator
-from contextlib import ExitStack
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -106,7 +105,19 @@ class NormalDraw(_Strict):
         return self
 
     def value(self, nominal: float, rng: np.random.Generator) -> float:
-        """Draw one value around ``nominal`` (or ``mean``)."""
+        """Draw one value around ``nominal`` (or ``mean``).
+
+        Parameters
+        ----------
+        nominal : float
+            The scenario's value at this key (the center unless ``mean`` is given).
+        rng : numpy.random.Generator
+            The run's draw stream for this key (:func:`draw_stream`).
+
+        Returns
+        -------
+        float
+        """
         z = float(rng.standard_normal())
         center = nominal if self.mean is None else self.mean
         return center + self.std * z if self.std is not None else center * (1.0 + self.rel_std * z)
@@ -131,7 +142,19 @@ class UniformDraw(_Strict):
         return self
 
     def value(self, nominal: float, rng: np.random.Generator) -> float:
-        """Draw one value in ``[low, high]`` or around ``nominal``."""
+        """Draw one value in ``[low, high]`` or around ``nominal``.
+
+        Parameters
+        ----------
+        nominal : float
+            The scenario's value at this key (used with ``rel_range``).
+        rng : numpy.random.Generator
+            The run's draw stream for this key (:func:`draw_stream`).
+
+        Returns
+        -------
+        float
+        """
         u = float(rng.random())
         if self.rel_range is not None:
             return nominal * (1.0 + self.rel_range * (2.0 * u - 1.0))
@@ -319,11 +342,14 @@ def grid_points(grid: dict[str, list[Any]]) -> list[dict]:
     return [dict(zip(keys, values)) for values in itertools.product(*grid.values())]
 
 
+_MISSING = object()
+
+
 def _get(tree: dict, dotted: str) -> Any:
     node: Any = tree
     for part in dotted.split("."):
         if not isinstance(node, dict) or part not in node:
-            return None
+            return _MISSING
         node = node[part]
     return node
 
@@ -410,6 +436,8 @@ def load_sweep(path: str | Path) -> Sweep:
         nominal = _resolve(raw_pt, base_dir, where).model_dump(mode="json")
         for key in spec.random:
             value = _get(nominal, key)
+            if value is _MISSING:
+                raise ScenarioError(f"{path}: random.{key}: not a key of the scenario")
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ScenarioError(f"{path}: random.{key}: the scenario's value "
                                     f"{_text(value)} is not a number")
@@ -462,25 +490,45 @@ def execute(task: dict) -> dict:
     return {"index": task["index"], **out, "task_seconds": time.perf_counter() - t0}
 
 
-def _inline(tasks: list[dict]) -> Iterator[dict]:
-    for task in tasks:
-        yield execute(task)
+# One run per process at a time: the parallelism is the processes, so the libraries' own
+# threads are held to one, as Dask's workers do (also for the same round-off everywhere).
+SINGLE_THREADED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextmanager
+def _environ(values: dict[str, str]) -> Iterator[None]:
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
 
 
 def _process_pool(tasks: list[dict], workers: int) -> Iterator[dict]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    if sys.platform == "win32":
-        ctx = multiprocessing.get_context("spawn")
-    else:
-        # A fork server imports the package once; workers fork from it, not from this
-        # (multi-threaded, because of the progress bar) process.
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        # Workers fork from a server, not from this (multi-threaded: the progress bar)
+        # process. The server starts inside SINGLE_THREADED and imports the package once,
+        # so every worker starts in milliseconds with single-threaded numpy.
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(["gyrocli.sweep", "gyrocli.simulate", "gyrocli.store"])
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
-                               initializer=_ignore_sigint)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+    with _environ(SINGLE_THREADED):  # inherited by the server or the processes started here
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
+                                   initializer=_ignore_sigint)
+        try:
+            futures = {pool.submit(execute, task): task["index"] for task in tasks}
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
     try:
-        futures = {pool.submit(execute, task): task["index"] for task in tasks}
         for fut in as_completed(futures):
             try:
                 yield fut.result()
@@ -579,13 +627,24 @@ def _stored_sha(path: Path) -> str | None:
         return None
 
 
-def executor_name(scheduler: Any, workers: int) -> str:
-    """How a sweep runs: ``inline``, ``processes``, ``dask:local`` or ``dask:ADDRESS``."""
+def executor_name(scheduler: Any) -> str:
+    """How a sweep runs.
+
+    Parameters
+    ----------
+    scheduler : str, distributed.Client or None
+        As for :func:`run_sweep`.
+
+    Returns
+    -------
+    str
+        ``processes``, ``dask:local`` or ``dask:ADDRESS``.
+    """
     if isinstance(scheduler, str):
         return f"dask:{scheduler}"
     if scheduler is not None:
         return f"dask:{getattr(scheduler, 'scheduler_info', dict)().get('address', 'client')}"
-    return "inline" if workers == 1 else "processes"
+    return "processes"
 
 
 def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
@@ -600,8 +659,9 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     out : str or Path
         The output folder (created).
     workers : int, optional
-        Processes (default ``os.cpu_count()``); 1 runs in this process. With
-        ``scheduler="local"``, the LocalCluster's workers; unused with an address.
+        Worker processes (default ``os.cpu_count()``), each single-threaded
+        (``SINGLE_THREADED``). With ``scheduler="local"``, the LocalCluster's workers;
+        unused with an address or a Client.
     scheduler : str or distributed.Client, optional
         None for local processes, ``"local"`` for a Dask LocalCluster, a Dask scheduler
         address (``tcp://host:8786``), or a connected ``distributed.Client`` (for instance
@@ -654,8 +714,6 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
         results: Iterable[dict] = ()
     elif scheduler is not None:
         results = _dask(todo, scheduler, workers)
-    elif workers == 1 or len(todo) == 1:
-        results = _inline(todo)
     else:
         results = _process_pool(todo, workers)
     try:
@@ -688,7 +746,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
         "set": sweep.spec.set_, "runs": total, "ok": counts["ok"],
         "diverged": counts["diverged"], "errors": counts["error"], "resumed": total - executed,
         "success_rate": succeeded / finished if finished else None,
-        "executor": executor_name(scheduler, workers),
+        "executor": executor_name(scheduler),
         "workers": workers if scheduler in (None, "local") else None,
         "wall_seconds": t_end - t_start,
         "runs_per_second": executed / (t_end - t_exec) if executed else None,

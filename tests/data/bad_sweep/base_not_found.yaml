@@ -1,0 +1,2 @@
+# expect: base:
+base: no_such_scenario.yaml

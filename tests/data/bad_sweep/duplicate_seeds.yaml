@@ -1,0 +1,3 @@
+# expect: seeds: seed 3 appears twice
+base: ../../../configs/paper.yaml
+seeds: [3, 4, 3]

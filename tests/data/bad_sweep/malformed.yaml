@@ -1,0 +1,2 @@
+# expect: malformed YAML
+base: [../../../configs/paper.yaml

@@ -1,0 +1,2 @@
+# expect: base: Field required
+grid: {noise.sigma: [1.0e-5]}

@@ -1,0 +1,3 @@
+# expect: set.seed:
+base: ../../../configs/paper.yaml
+set: {seed: 3}

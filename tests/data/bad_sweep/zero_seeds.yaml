@@ -1,0 +1,3 @@
+# expect: seeds: a count must be at least 1
+base: ../../../configs/paper.yaml
+seeds: 0
