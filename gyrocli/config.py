@@ -191,7 +191,8 @@ class Observer(_Block):
         "lyapunov", description="observer: lyapunov (the paper's) or ekf (extended Kalman filter, fading memory)")
     ekf: EkfSettings = Field(default_factory=EkfSettings, description="settings of the EKF (kind: ekf)")
     initial_error: Union[float, ParamMap] = Field(
-        0.2, description="relative error of the initial parameter estimates: one number or per parameter")
+        0.2, description="relative error of the initial estimates as the observer holds them (kxx: kxx/m, "
+        "..., m: 1/m): one number for all, as the paper, or per parameter")
     initial_omega_dps: float = Field(0.0, description="initial rate estimate (deg/s)")
     l31: Positive = Field(1.0e4, description="velocity-row observer gain on x (1/s; position mode: 1/s^2)")
     l42: Positive = Field(1.0e4, description="velocity-row observer gain on y (1/s; position mode: 1/s^2)")

@@ -38,14 +38,22 @@ def true_theta(scenario: Scenario) -> np.ndarray:
 
 
 def initial_theta(scenario: Scenario) -> np.ndarray:
-    """Initial estimates: each physical parameter off by its relative error, then as theta."""
+    """Initial estimates, as the observer holds them (the paper's X: k/m, d/m, 1/m).
+
+    Each estimated entry is off by the relative error of the parameter it carries: kxx ->
+    kxx/m, ..., m -> 1/m. One number for all puts every entry that far off, as the paper's
+    "initial guesses 20 % off" (its Fig. 7 starts all eight at 1.2). Scaling the physical
+    parameters instead would leave every ratio k/m and d/m exact.
+    """
     err = scenario.observer.initial_error
     rel = {k: (err.get(k, 0.0) if isinstance(err, dict) else err) for k in PARAMETERS}
-    est = {k: getattr(scenario.plant, k) * (1.0 + rel[k]) for k in PARAMETERS}
-    m = est["m"]
-    return np.array([math.radians(scenario.observer.initial_omega_dps), est["kxx"] / m,
-                     est["kyy"] / m, est["kxy"] / m, est["dxx"] / m, est["dyy"] / m, est["dxy"] / m,
-                     1.0 / m])
+    true = true_theta(scenario)
+    carried = ("kxx", "kyy", "kxy", "dxx", "dyy", "dxy", "m")  # theta[1..7]
+    th = true.copy()
+    th[0] = math.radians(scenario.observer.initial_omega_dps)
+    for j, name in enumerate(carried, start=1):
+        th[j] = true[j] * (1.0 + rel[name])
+    return th
 
 
 def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
