@@ -42,13 +42,14 @@ class WindowStats:
         n_b = x.size
         mean_b = float(x.mean())
         d = x - mean_b
-        m2_b = float(np.dot(d, d))
+        # Pairwise summation, not BLAS dot: the result must not depend on the thread count.
+        m2_b = float((d * d).sum())
         n = self.n + n_b
         delta = mean_b - self.mean
         self.mean += delta * n_b / n
         self.m2 += m2_b + delta * delta * self.n * n_b / n
         self.n = n
-        self.sumsq += float(np.dot(x, x))
+        self.sumsq += float((x * x).sum())
         self.min = min(self.min, float(x.min()))
         self.max = max(self.max, float(x.max()))
 

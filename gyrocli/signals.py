@@ -7,6 +7,8 @@ signals at bit-identical instants.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .config import (RateChirp, RateConstant, RatePaper, RateSine, RateStep, RateTable, Scenario,
@@ -22,18 +24,21 @@ def half_step_times(scenario: Scenario, k0: int, n: int) -> np.ndarray:
 
 
 def rate(scenario: Scenario, t: np.ndarray) -> np.ndarray:
-    """True angular rate Omega(t) (rad/s)."""
+    """True angular rate Omega(t) (rad/s); zero before ``rate.start_s``."""
     r = scenario.rate
-    if r.start_s > 0 and (t.size == 0 or t[-1] < r.start_s):
-        return np.zeros_like(t)  # a chunk wholly before the rate starts costs nothing
-    on = t >= r.start_s if r.start_s > 0 else np.ones_like(t, dtype=bool)
-    ts = t - r.start_s
+    out = np.zeros_like(t)
+    # Times are sorted: only the part after the start is evaluated at all.
+    i0 = int(np.searchsorted(t, r.start_s, side="left")) if r.start_s > 0 else 0
+    t = t[i0:]
+    if t.size == 0:
+        return out
     if isinstance(r, (RatePaper, RateSine)):
         offset = getattr(r, "offset_dps", 0.0)
         dps = offset + r.amplitude_dps * np.sin(2 * np.pi * r.frequency_hz * t)
     elif isinstance(r, (RateConstant, RateStep)):
         dps = np.full_like(t, r.value_dps)
     elif isinstance(r, RateChirp):
+        ts = t - r.start_s
         span = max(scenario.simulation.duration - r.start_s, 1e-12)
         # Linear chirp: phase is the integral of the instantaneous frequency.
         phase = 2 * np.pi * (r.f0_hz * ts + 0.5 * (r.f1_hz - r.f0_hz) / span * ts**2)
@@ -43,9 +48,11 @@ def rate(scenario: Scenario, t: np.ndarray) -> np.ndarray:
         dps = np.interp(t, tt, vv)
     else:  # pragma: no cover - the discriminated union admits nothing else
         raise ScenarioError(f"rate.kind: unknown {r.kind!r}")
-    return np.where(on, np.deg2rad(dps), 0.0)
+    out[i0:] = np.deg2rad(dps)
+    return out
 
 
+@functools.lru_cache(maxsize=8)
 def load_rate_table(path: str) -> tuple[np.ndarray, np.ndarray]:
     """Read a two-column CSV (time s, rate deg/s); '#' comments and one header line allowed."""
     try:
@@ -74,7 +81,12 @@ def excitation(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarra
 def _tone(amplitude: float, frequency: float, phase_deg: float, t: np.ndarray) -> np.ndarray:
     if amplitude == 0.0:
         return np.zeros_like(t)
-    return amplitude * np.sin(2 * np.pi * frequency * t + np.deg2rad(phase_deg))
+    # In place: these arrays are the largest temporaries of a run.
+    out = np.multiply(t, 2 * np.pi * frequency)
+    out += np.deg2rad(phase_deg)
+    np.sin(out, out=out)
+    out *= amplitude
+    return out
 
 
 def exogenous(scenario: Scenario, k0: int, n: int) -> np.ndarray:
@@ -93,4 +105,6 @@ def noise_stream(seed: int | np.random.SeedSequence) -> np.random.Generator:
 
 def draw_noise(rng: np.random.Generator, sigma: float, n: int) -> np.ndarray:
     """Measurement noise of n samples, two axes, held per sample by the kernel."""
-    return np.ascontiguousarray(rng.standard_normal((n, 2)) * sigma)
+    noise = rng.standard_normal((n, 2))
+    noise *= sigma
+    return noise

@@ -164,6 +164,10 @@ class _Accumulators:
             self.before = WindowStats(max(0.0, t_ev - 0.1), t_ev, fs)
             self.after = WindowStats(min(t_ev + 0.1, t_end), t_end, fs)
 
+    def lagged(self) -> list[WindowStats]:
+        """The statistics of the lag-compensated angle error."""
+        return [self.angle] + ([self.before, self.after] if self.event_time is not None else [])
+
 
 def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         seed: int | np.random.SeedSequence | None = None) -> RunResult:
@@ -265,15 +269,15 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         if delay:
             shifted = np.concatenate([truth_tail, truth])
             first = max(0, delay - truth_tail.size)
-            lo = first + truth_tail.size - delay
-            lagged = np.degrees(measured[first:] - shifted[lo: lo + done - first])
-            acc.angle.add(k0 + first - delay, lagged)
-            if acc.event_time is not None:
-                acc.before.add(k0 + first - delay, lagged)
-                acc.after.add(k0 + first - delay, lagged)
+            if done > first:  # a run may stop (diverge) before the first lag has passed
+                lo = first + truth_tail.size - delay
+                lagged = np.degrees(measured[first:] - shifted[lo: lo + done - first])
+                for stats in acc.lagged():
+                    stats.add(k0 + first - delay, lagged)
             truth_tail = shifted[-delay:]
         else:
-            acc.angle.add(k0, err)
+            for stats in acc.lagged():
+                stats.add(k0, err)
         acc.angle_unc.add(k0, err)
         if allan is not None:
             allan.add(k0, measured - truth, omega_hat - omega_true)

@@ -127,3 +127,10 @@ def test_divergence_is_reported_with_its_step():
     assert 0 < res.steps < 10_000
     assert res.metrics["diverged_at_s"] == pytest.approx(res.steps / 200e3)
     assert res.time.size == res.steps
+
+
+def test_divergence_before_the_filter_lag_has_passed():
+    # Diverging within the first lag (515 samples) must still give a result, not a crash.
+    res = run(short_scenario(**{"simulation.runaway_m": 1.0000001e-6}))
+    assert res.status == "diverged" and res.steps < 515
+    assert res.metrics["angle_error_std_deg"] is None
