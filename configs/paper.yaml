@@ -30,13 +30,14 @@ excitation:
   y: {amplitude_n: 7.27e-6, frequency_hz: 500.0, phase_deg: 0.0}
 observer:
   kind: lyapunov
-  initial_error: 0.2
-  # Not given by the paper (l31, l42 "can be any positive numbers"); chosen by the gain sweep
-  # configs/sweep_gains.yaml (20 seeds per point, README): a lower gain on the x axis and a
-  # faster random walk on Omega halve the median angle error of the symmetric default.
+  initial_error: 0.2   # all eight estimates 20 % off, as the paper's Fig. 7 starts
+  # Not given by the paper (l31, l42 "can be any positive numbers"); chosen by gain sweeps
+  # (configs/sweep_gains.yaml and the record in the README): a lower gain on the x axis, and
+  # a strong random walk on the damping terms, fading over 0.1 s, so that they can move at all.
   l31: 5.0e3          # 1/s
   l42: 1.0e4          # 1/s
-  process_noise: {omega: 3.0e4}   # (rad/s)^2/s in the scaled units; others keep their default
+  process_noise: {omega: 1.0e4, dxx_m: 1.0, dyy_m: 1.0, dxy_m: 1.0}   # scaled units per s
+  process_noise_decay_s: 0.1
 controller:
   w0_hz: 3200.0
 angle:
