@@ -96,8 +96,7 @@ def splitmix_noise(n, noise_sd, seed=2011):
         Shape (n, 2), in the order ``step_ref.c`` fills its noise array.
     """
     with np.errstate(over="ignore"):  # uint64 arithmetic wraps, as in C
-        z = np.uint64(seed) + np.arange(1, 2 * n + 1, dtype=np.uint64) * np.uint64(
-            0x9E3779B97F4A7C15)
+        z = np.uint64(seed) + np.arange(1, 2 * n + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         z = z ^ (z >> np.uint64(31))
@@ -136,16 +135,23 @@ def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
 
     p = np.zeros(lay.NP)
     p[[lay.P_M, lay.P_KXX, lay.P_KYY, lay.P_KXY, lay.P_DXX, lay.P_DYY, lay.P_DXY]] = (
-        m, kxx, kyy, kxy, dxx, dyy, dxy)
+        m,
+        kxx,
+        kyy,
+        kxy,
+        dxx,
+        dyy,
+        dxy,
+    )
     p[lay.P_W0SQ] = w0**2
     gains = (2e4, 2e4, 1e8, 1e8) if meas_pos else (0.0, 0.0, 1e4, 1e4)
     p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = gains
     p[lay.P_MEAS_POS] = meas_pos
     noise_sd = 1e-9 if meas_pos else 20e-6
-    p[lay.P_S:lay.P_S + 8] = np.r_[1.0 if defaults else 1000.0, truth[1:]]
-    p[lay.P_MASK:lay.P_MASK + 8] = 1.0
+    p[lay.P_S : lay.P_S + 8] = np.r_[1.0 if defaults else 1000.0, truth[1:]]
+    p[lay.P_MASK : lay.P_MASK + 8] = 1.0
     if defaults:
-        p[lay.P_Q:lay.P_Q + 8] = np.r_[1e4, np.full(7, 1e-3)]
+        p[lay.P_Q : lay.P_Q + 8] = np.r_[1e4, np.full(7, 1e-3)]
         p[lay.P_WX] = p[lay.P_WY] = 1.0 / (noise_sd**2 * dt)
         p[lay.P_AUG] = 1.0
         p[lay.P_QDECAY] = 0.1
@@ -191,8 +197,13 @@ def apply_flags(lay, p, flags, meas_pos):
     meas_pos : int
         Selects the ADC's range (position or velocity).
     """
-    switches = {"-P": lay.P_PREDICT, "-I": lay.P_SINC, "-T": lay.P_USE_TRUE,
-                "-C": lay.P_CENTRIFUGAL, "-A": lay.P_ANGACC}
+    switches = {
+        "-P": lay.P_PREDICT,
+        "-I": lay.P_SINC,
+        "-T": lay.P_USE_TRUE,
+        "-C": lay.P_CENTRIFUGAL,
+        "-A": lay.P_ANGACC,
+    }
     flags = list(flags)
     while flags:
         flag = flags.pop(0)
@@ -249,8 +260,7 @@ def run_c(exe, steps, sub, case, offset, dump=False):
     """One run of the C program; returns (fields of its first line, state, gamma or None)."""
     base, flags = CASES[case]
     cmd = [str(exe), "-n", str(steps), "-s", str(sub), "-c", base, "-e", repr(offset), *flags]
-    out = subprocess.run(cmd + (["-d"] if dump else []), check=True, capture_output=True,
-                         text=True).stdout
+    out = subprocess.run(cmd + (["-d"] if dump else []), check=True, capture_output=True, text=True).stdout
     fields = dict(re.findall(r"(\w+)=(\S+)", out.splitlines()[0]))
     state = np.array([float(v) for v in re.findall(r"^state \d+ (\S+)$", out, re.MULTILINE)])
     gamma = np.array([float(v) for v in re.findall(r"^gamma \d+ (\S+)$", out, re.MULTILINE)])
@@ -285,8 +295,11 @@ def check_c(exe, core, lay, steps, sub, case, offset):
     scale = np.insert(np.repeat(pairs, 2), lay.S_CLOCK, abs(state[lay.S_CLOCK]))
     scale[lay.S_THETA] = np.abs(state[lay.S_THETA])
     d = np.sqrt(np.abs(np.diag(gamma.reshape(8, 8))))
-    return (max(_rel_diff(c_state, state, scale), _rel_diff(c_gamma, gamma, np.outer(d, d))),
-            int(fields["status"]), k_status)
+    return (
+        max(_rel_diff(c_state, state, scale), _rel_diff(c_gamma, gamma, np.outer(d, d))),
+        int(fields["status"]),
+        k_status,
+    )
 
 
 def _rel_diff(actual, desired, scale):
@@ -314,11 +327,13 @@ def main(argv=None):
     ap.add_argument("--ref-steps", type=int, default=2000, help="samples for NumPy reference")
     ap.add_argument("--sub", type=int, default=1, help="RK4 sub-steps per sample")
     ap.add_argument("--case", choices=list(CASES), default="augmented")
-    ap.add_argument("--offset", type=float, default=1.2,
-                    help="initial estimates / true values (the paper's 1.2)")
+    ap.add_argument(
+        "--offset", type=float, default=1.2, help="initial estimates / true values (the paper's 1.2)"
+    )
     ap.add_argument("--repeats", type=int, default=3, help="best of this many runs")
-    ap.add_argument("--check-steps", type=int, default=5000,
-                    help="samples of the C-against-kernel check (0: skip)")
+    ap.add_argument(
+        "--check-steps", type=int, default=5000, help="samples of the C-against-kernel check (0: skip)"
+    )
     args = ap.parse_args(argv)
 
     ref = load_reference()
@@ -344,8 +359,7 @@ def main(argv=None):
         else:
             if core is not None and args.check_steps > 0:
                 for case in CASES:
-                    checks[case] = check_c(exe, core, lay, args.check_steps, args.sub, case,
-                                           args.offset)
+                    checks[case] = check_c(exe, core, lay, args.check_steps, args.sub, case, args.offset)
             c = time_c(exe, args.steps, args.sub, args.case, args.offset, args.repeats)
             rows.append(("C, gcc -O3", c[0], None, c[1], c[2]))
 
@@ -357,20 +371,22 @@ def main(argv=None):
     else:
         rows.append(("NumPy reference", 1e9 * w / steps, None, status, steps))
 
-    print(f"case {args.case}, sub {args.sub}, estimates x{args.offset} at start, "
-          f"best of {args.repeats} (reference: one run)")
-    print(f"{'implementation':<20} {'ns/step':>12} {'wall ns/step':>13} {'status':>7} "
-          f"{'steps':>8}")
+    print(
+        f"case {args.case}, sub {args.sub}, estimates x{args.offset} at start, "
+        f"best of {args.repeats} (reference: one run)"
+    )
+    print(f"{'implementation':<20} {'ns/step':>12} {'wall ns/step':>13} {'status':>7} {'steps':>8}")
     for label, ns, wall, status, steps in rows:
         wall_s = f"{wall:13.1f}" if wall is not None else f"{'':13}"
         print(f"{label:<20} {ns:12.1f} {wall_s} {status:7d} {steps:8d}")
         if steps < (args.ref_steps if label.startswith("NumPy") else args.steps):
-            print(f"  warning: {label} stopped early (status {status}); lower --offset",
-                  file=sys.stderr)
+            print(f"  warning: {label} stopped early (status {status}); lower --offset", file=sys.stderr)
 
     if checks:
-        print(f"C vs kernel after {args.check_steps} samples (same inputs), max relative "
-              f"difference of final state and Gamma:")
+        print(
+            f"C vs kernel after {args.check_steps} samples (same inputs), max relative "
+            f"difference of final state and Gamma:"
+        )
     for case, check in checks.items():
         if isinstance(check, str):
             print(f"  {case:<14} {check}")
@@ -382,8 +398,7 @@ def main(argv=None):
             if label in by:
                 print(f"{label} / C: {by[label] / by['C, gcc -O3']:.2f}")
     if "kernel, no trace" in by and "NumPy reference" in by:
-        print(f"NumPy reference / kernel, no trace: "
-              f"{by['NumPy reference'] / by['kernel, no trace']:.0f}")
+        print(f"NumPy reference / kernel, no trace: {by['NumPy reference'] / by['kernel, no trace']:.0f}")
 
 
 if __name__ == "__main__":

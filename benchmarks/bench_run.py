@@ -25,8 +25,9 @@ def timed_run(args: list[str]) -> tuple[float, float, dict]:
     """Run `gyro ARGS --json`; returns (wall seconds, peak RSS MB of that child, metrics)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     t0 = time.perf_counter()
-    proc = subprocess.run([shutil.which("gyro") or "gyro", *args, "--json"],
-                          capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [shutil.which("gyro") or "gyro", *args, "--json"], capture_output=True, text=True, check=True
+    )
     wall = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     # ru_maxrss of RUSAGE_CHILDREN is the largest child so far: only a new maximum is exact.
@@ -46,14 +47,19 @@ def main() -> None:
             wall, _, metrics = timed_run(["run", str(ROOT / "configs" / "paper.yaml"), "-o", str(out)])
             walls.append(wall)
         size = out.stat().st_size / 1e6
-        print(f"gyro run configs/paper.yaml (200k steps): wall best {min(walls):.2f} s, "
-              f"median {sorted(walls)[len(walls) // 2]:.2f} s, kernel {metrics['kernel_seconds']:.3f} s, "
-              f"file {size:.0f} MB (target: < 2 s)")
+        print(
+            f"gyro run configs/paper.yaml (200k steps): wall best {min(walls):.2f} s, "
+            f"median {sorted(walls)[len(walls) // 2]:.2f} s, kernel {metrics['kernel_seconds']:.3f} s, "
+            f"file {size:.0f} MB (target: < 2 s)"
+        )
         if not opts.skip_long:
-            wall, rss, metrics = timed_run(["run", str(ROOT / "configs" / "long.yaml"), "-o",
-                                            str(Path(tmp) / "long.h5")])
-            print(f"gyro run configs/long.yaml (20 M steps, traces every 200th): wall {wall:.1f} s, "
-                  f"kernel {metrics['kernel_seconds']:.1f} s, peak RSS {rss:.0f} MB (target: < 1024 MB)")
+            wall, rss, metrics = timed_run(
+                ["run", str(ROOT / "configs" / "long.yaml"), "-o", str(Path(tmp) / "long.h5")]
+            )
+            print(
+                f"gyro run configs/long.yaml (20 M steps, traces every 200th): wall {wall:.1f} s, "
+                f"kernel {metrics['kernel_seconds']:.1f} s, peak RSS {rss:.0f} MB (target: < 1024 MB)"
+            )
 
 
 if __name__ == "__main__":

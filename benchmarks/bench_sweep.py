@@ -33,14 +33,22 @@ TIMING = ("wall_seconds", "kernel_seconds", "output")
 
 
 # 10 ms runs (2000 steps): what is left of a run's time is mostly the executor's own cost.
-TINY = {"simulation.duration": 0.01, "rate.start_s": 0.002, "metrics.angle_window": [0.005, 0.01],
-        "metrics.param_window": [0.005, 0.01], "metrics.state_window": [0.005, 0.01]}
+TINY = {
+    "simulation.duration": 0.01,
+    "rate.start_s": 0.002,
+    "metrics.angle_window": [0.005, 0.01],
+    "metrics.param_window": [0.005, 0.01],
+    "metrics.state_window": [0.005, 0.01],
+}
 
 
 def sweep_file(folder: Path, runs: int, name: str = "bench", overrides: dict | None = None) -> Path:
     path = folder / f"{name}.yaml"
-    path.write_text(yaml.safe_dump({"base": str(ROOT / "configs" / "paper.yaml"),
-                                    "set": overrides or {}, "seeds": runs, "seed": 1}))
+    path.write_text(
+        yaml.safe_dump(
+            {"base": str(ROOT / "configs" / "paper.yaml"), "set": overrides or {}, "seeds": runs, "seed": 1}
+        )
+    )
     return path
 
 
@@ -49,21 +57,25 @@ def overhead(runs: list[dict]) -> None:
     kernel = statistics.median(r["metrics"]["kernel_seconds"] for r in runs)
     wall = statistics.median(r["metrics"]["wall_seconds"] for r in runs)
     task = statistics.median(r["task_seconds"] for r in runs)
-    ratio = statistics.median((r["task_seconds"] - r["metrics"]["kernel_seconds"])
-                              / r["metrics"]["kernel_seconds"] for r in runs)
-    print(f"per run (median of {len(runs)}, 1 worker): kernel {kernel * 1e3:.1f} ms, "
-          f"simulate.run {wall * 1e3:.1f} ms, execute (validate + run + write) "
-          f"{task * 1e3:.1f} ms")
-    print(f"  overhead beyond the kernel: {(task - kernel) * 1e3:.1f} ms = {ratio:.0%} of the "
-          f"kernel (inside simulate.run: {(wall - kernel) / kernel:.0%}; validation + file: "
-          f"{(task - wall) / kernel:.0%})")
+    ratio = statistics.median(
+        (r["task_seconds"] - r["metrics"]["kernel_seconds"]) / r["metrics"]["kernel_seconds"] for r in runs
+    )
+    print(
+        f"per run (median of {len(runs)}, 1 worker): kernel {kernel * 1e3:.1f} ms, "
+        f"simulate.run {wall * 1e3:.1f} ms, execute (validate + run + write) "
+        f"{task * 1e3:.1f} ms"
+    )
+    print(
+        f"  overhead beyond the kernel: {(task - kernel) * 1e3:.1f} ms = {ratio:.0%} of the "
+        f"kernel (inside simulate.run: {(wall - kernel) / kernel:.0%}; validation + file: "
+        f"{(task - wall) / kernel:.0%})"
+    )
 
 
 def timed(sw, out: Path, **kw) -> tuple[float, float, list]:
     stamps: list[float] = []
     t0 = time.perf_counter()
-    res = run_sweep(sw, out, on_result=lambda rec, i, n: stamps.append(time.perf_counter()),
-                    **kw)
+    res = run_sweep(sw, out, on_result=lambda rec, i, n: stamps.append(time.perf_counter()), **kw)
     total = time.perf_counter() - t0
     workers = kw.get("workers", 1)
     steady = (len(stamps) - workers) / (stamps[-1] - stamps[workers - 1])
@@ -102,8 +114,7 @@ def main() -> None:
             from distributed import Client, LocalCluster
 
             t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
+            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
             client = Client(cluster)
             start = time.perf_counter() - t0
         try:
@@ -115,8 +126,7 @@ def main() -> None:
                 keep("tiny-w2", timed(tiny, tmp / f"tiny-w2-{k}", workers=2))
                 if client is not None:
                     keep("dask", timed(sw, tmp / f"dask-{k}", workers=2, scheduler=client))
-                    keep("tiny-dask", timed(tiny, tmp / f"tiny-dask-{k}", workers=2,
-                                            scheduler=client))
+                    keep("tiny-dask", timed(tiny, tmp / f"tiny-dask-{k}", workers=2, scheduler=client))
         finally:
             if cluster is not None:
                 t0 = time.perf_counter()
@@ -127,27 +137,35 @@ def main() -> None:
         e1, s1, r1 = best["w1"]
         e2, s2, r2 = best["w2"]
         overhead(r1)
-        print(f"processes, {opts.runs} runs, best of {opts.rounds}: 1 worker {s1:.2f} runs/s "
-              f"steady ({e1:.2f} end to end); 2 workers {s2:.2f} runs/s steady ({e2:.2f} end "
-              "to end)")
-        print(f"  scaling efficiency 2 vs 1 worker: {s2 / (2 * s1):.0%} steady, "
-              f"{e2 / (2 * e1):.0%} end to end")
+        print(
+            f"processes, {opts.runs} runs, best of {opts.rounds}: 1 worker {s1:.2f} runs/s "
+            f"steady ({e1:.2f} end to end); 2 workers {s2:.2f} runs/s steady ({e2:.2f} end "
+            "to end)"
+        )
+        print(
+            f"  scaling efficiency 2 vs 1 worker: {s2 / (2 * s1):.0%} steady, {e2 / (2 * e1):.0%} end to end"
+        )
         same = {"2 processes": differences(r1, r2)}
         if "dask" in best:
             ed, sd, rd = best["dask"]
             same["Dask"] = differences(r1, rd)
             extra = 2 * (1 / sd - 1 / s2)
-            print(f"Dask LocalCluster (2 workers): start {start:.2f} s, stop {stop:.2f} s, "
-                  f"{sd:.2f} runs/s steady ({ed:.2f} incl. submission)")
-            print(f"  overhead per run against the process pool: {extra * 1e3:+.1f} ms "
-                  f"of worker time; start-up + stop amortised over {opts.runs} runs: "
-                  f"{(start + stop) / opts.runs * 1e3:.0f} ms")
+            print(
+                f"Dask LocalCluster (2 workers): start {start:.2f} s, stop {stop:.2f} s, "
+                f"{sd:.2f} runs/s steady ({ed:.2f} incl. submission)"
+            )
+            print(
+                f"  overhead per run against the process pool: {extra * 1e3:+.1f} ms "
+                f"of worker time; start-up + stop amortised over {opts.runs} runs: "
+                f"{(start + stop) / opts.runs * 1e3:.0f} ms"
+            )
             tp, td = best["tiny-w2"][1], best["tiny-dask"][1]
-            print(f"  200 runs of 10 ms: process pool {tp:.1f} runs/s, Dask {td:.1f} runs/s: "
-                  f"Dask costs {2 * (1 / td - 1 / tp) * 1e3:+.1f} ms of worker time per run")
+            print(
+                f"  200 runs of 10 ms: process pool {tp:.1f} runs/s, Dask {td:.1f} runs/s: "
+                f"Dask costs {2 * (1 / td - 1 / tp) * 1e3:+.1f} ms of worker time per run"
+            )
         for label, n in same.items():
-            print(f"metrics of {label} vs 1 worker: "
-                  + ("bit-identical" if not n else f"{n} values differ"))
+            print(f"metrics of {label} vs 1 worker: " + ("bit-identical" if not n else f"{n} values differ"))
 
 
 if __name__ == "__main__":

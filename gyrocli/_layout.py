@@ -26,6 +26,18 @@ P_DAC_LSB, P_DAC_FS, P_ADC_LSB, P_ADC_FS = 53, 54, 55, 56  # converters (0 LSB: 
 NP = 57
 MAXDELAY = 8
 
+# The EKF observer's block, appended after the shared entries (``_core.simulate_ekf`` takes
+# NPE entries; ``_core.simulate`` still takes NP).
+E_N = NP  # filter order: 12, or 13 with the rate's derivative as a state
+E_S = NP + 1  # 13 scales: filter state i is X[4 + i] / s_i
+E_Q = NP + 14  # 13 process-noise densities (scaled units^2 per second)
+E_R = NP + 27  # 2 measurement-noise variances per sample (m^2/s^2, or m^2)
+E_ALPHA = NP + 29  # fading factor per sample at t = 0 (>= 1)
+E_ALPHA_END = NP + 30  # fading factor per sample for t >> E_FADE_TAU
+E_FADE_TAU = NP + 31  # time constant from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA throughout
+E_HOLD = NP + 32  # start-up hold (s): no process noise on the rate (and its derivative) before
+NPE = NP + 33
+
 # State vector.
 NS = 71
 S_PLANT = slice(0, 4)
@@ -37,15 +49,33 @@ S_CLOCK = 52  # time since the start of the run (s), advanced once per sample
 S_UHELD = slice(53, 55)  # the control the DAC holds over the current sample (sampled mode)
 S_UBUF = slice(55, 71)  # the computation-delay line (sampled mode)
 NG = 64  # Gamma, 8 x 8 row-major
+S_OMDOT = 16  # EKF, 13-state filter: the rate-derivative estimate (the eps block is unused)
 
 # Estimated parameters, in kernel order.
 THETA_NAMES = ("omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m")
 
 # Trace columns.
 TRACE_COLUMNS = (
-    "x", "y", "vx", "vy", "xh", "yh", "vxh", "vyh",
-    "th_omega", "th_kxx_m", "th_kyy_m", "th_kxy_m", "th_dxx_m", "th_dyy_m", "th_dxy_m", "th_inv_m",
-    "ux", "uy", "zx", "zy",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "xh",
+    "yh",
+    "vxh",
+    "vyh",
+    "th_omega",
+    "th_kxx_m",
+    "th_kyy_m",
+    "th_kxy_m",
+    "th_dxx_m",
+    "th_dyy_m",
+    "th_dxy_m",
+    "th_inv_m",
+    "ux",
+    "uy",
+    "zx",
+    "zy",
 )
 NT = len(TRACE_COLUMNS)
 

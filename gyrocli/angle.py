@@ -59,8 +59,9 @@ def dc_group_delay(sos: np.ndarray, fs: float) -> float:
 @functools.lru_cache(maxsize=32)
 def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> np.ndarray:
     """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow)."""
-    return signal.butter(order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass",
-                         fs=fs, output="sos")
+    return signal.butter(
+        order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass", fs=fs, output="sos"
+    )
 
 
 def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:

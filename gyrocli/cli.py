@@ -9,7 +9,7 @@ import json
 import os
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -19,8 +19,12 @@ from . import __version__
 from .config import ScenarioError, load_scenario, scenario_yaml, split_override
 from .metrics import flatten
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Simulate direct-angle MEMS vibratory gyroscopes (Chi & Chen 2011).")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Simulate direct-angle MEMS vibratory gyroscopes (Chi & Chen 2011).",
+)
 err_console = Console(stderr=True)
 EXIT_BAD_INPUT, EXIT_DIVERGED = 2, 3
 
@@ -38,12 +42,15 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def main(version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
-                                               help="Print the version and exit.")] = False) -> None:
+def main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
+    ] = False,
+) -> None:
     """gyrocli: run, sweep, report and compare gyroscope scenarios."""
 
 
-def _load(scenario: Path, overrides: list[str], seed: Optional[int]):
+def _load(scenario: Path, overrides: list[str], seed: int | None):
     pairs = dict(split_override(item) for item in overrides)
     if seed is not None:
         pairs["seed"] = seed
@@ -79,8 +86,10 @@ def validate(
 @app.command()
 def run(
     scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
-    out: Annotated[Optional[Path], typer.Option("-o", "--out", help="Output HDF5 (default runs/NAME.h5).")] = None,
-    seed: Annotated[Optional[int], typer.Option("--seed", help="Noise seed (overrides the scenario's).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("-o", "--out", help="Output HDF5 (default runs/NAME.h5).")
+    ] = None,
+    seed: Annotated[int | None, typer.Option("--seed", help="Noise seed (overrides the scenario's).")] = None,
     overrides: SetOption = [],  # noqa: B006
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as one JSON object.")] = False,
 ) -> None:
@@ -102,9 +111,14 @@ def run(
     if show:
         from rich.progress import BarColumn, Progress, TimeRemainingColumn
 
-        with Progress("[progress.description]{task.description}", BarColumn(),
-                      "[progress.percentage]{task.percentage:>3.0f}%", TimeRemainingColumn(),
-                      console=err_console, transient=True) as bar:
+        with Progress(
+            "[progress.description]{task.description}",
+            BarColumn(),
+            "[progress.percentage]{task.percentage:>3.0f}%",
+            TimeRemainingColumn(),
+            console=err_console,
+            transient=True,
+        ) as bar:
             task = bar.add_task(f"simulating {steps:,} steps", total=1.0)
             result = simulate_run(sc, progress=lambda f: bar.update(task, completed=f))
     else:
@@ -120,8 +134,11 @@ def run(
         print_metrics(result.metrics, sc.reference.metrics, title=f"{sc.name}: {result.status}")
         typer.echo(f"wrote {out}")
     if result.status != "ok":
-        typer.echo(f"error: simulation diverged at t = {result.metrics['diverged_at_s']:.6g} s "
-                   f"(file {out} marked diverged)", err=True)
+        typer.echo(
+            f"error: simulation diverged at t = {result.metrics['diverged_at_s']:.6g} s "
+            f"(file {out} marked diverged)",
+            err=True,
+        )
         raise typer.Exit(EXIT_DIVERGED)
 
 
@@ -152,7 +169,7 @@ def _fmt(value) -> str:
 
 
 # Commands that live in their own modules register themselves on the same app.
-from . import cli_report, cli_sweep  # noqa: E402
+from . import cli_report, cli_sweep  # noqa: E402 - they need `app` defined first
 
 cli_sweep.register(app)
 cli_report.register(app)

@@ -33,10 +33,13 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def report(
         path: Annotated[Path, typer.Argument(help="A run file (.h5) or a sweep folder.", show_default=False)],
-        out: Annotated[Path | None, typer.Option(
-            "-o", "--out", help="Output folder (default: <stem>-report beside the input).")] = None,
-        fmt: Annotated[Format, typer.Option(
-            "--format", "-f", help="PNG files, the self-contained HTML page, or both.")] = Format.both,
+        out: Annotated[
+            Path | None,
+            typer.Option("-o", "--out", help="Output folder (default: <stem>-report beside the input)."),
+        ] = None,
+        fmt: Annotated[
+            Format, typer.Option("--format", "-f", help="PNG files, the self-contained HTML page, or both.")
+        ] = Format.both,
     ) -> None:
         """The paper's figures, a Markdown summary and one self-contained HTML page."""
         from .cli import fail
@@ -54,5 +57,6 @@ def register(app: typer.Typer) -> None:
             fail(str(exc))
         for f in rep.files:
             typer.echo(str(f))
-        typer.echo(f"{rep.kind} report: {len(rep.files)} files in {rep.out_dir} ({rep.seconds:.2f} s)",
-                   err=True)
+        typer.echo(
+            f"{rep.kind} report: {len(rep.files)} files in {rep.out_dir} ({rep.seconds:.2f} s)", err=True
+        )

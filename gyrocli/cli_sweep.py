@@ -36,19 +36,33 @@ def register(app: typer.Typer) -> None:
 
 def sweep(
     sweep_file: Annotated[Path, typer.Argument(help="Sweep YAML file.", metavar="SWEEP.yaml")],
-    out: Annotated[Path | None, typer.Option(
-        "-o", "--out", help="Output folder (default runs/SWEEP-NAME).")] = None,
-    workers: Annotated[int | None, typer.Option(
-        "--workers", "-j", min=1,
-        help="Worker processes (default: one per core). With --scheduler local: "
-             "the LocalCluster's workers.")] = None,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help="Dask: 'local' starts a LocalCluster; an address "
-                            "(tcp://host:8786) uses a running scheduler.")] = None,
-    resume: Annotated[bool, typer.Option(
-        "--resume", help="Skip runs whose complete file exists in the folder.")] = False,
-    as_json: Annotated[bool, typer.Option(
-        "--json", help="Print runs and summary as one JSON object on stdout.")] = False,
+    out: Annotated[
+        Path | None, typer.Option("-o", "--out", help="Output folder (default runs/SWEEP-NAME).")
+    ] = None,
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            "--workers",
+            "-j",
+            min=1,
+            help="Worker processes (default: one per core). With --scheduler local: "
+            "the LocalCluster's workers.",
+        ),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            help="Dask: 'local' starts a LocalCluster; an address "
+            "(tcp://host:8786) uses a running scheduler.",
+        ),
+    ] = None,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Skip runs whose complete file exists in the folder.")
+    ] = False,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print runs and summary as one JSON object on stdout.")
+    ] = False,
 ) -> None:
     """Run a sweep: a grid and/or Monte Carlo over seeds, one HDF5 file per run."""
     from .cli import err_console, fail
@@ -61,8 +75,7 @@ def sweep(
         fail(str(exc))
     if scheduler is not None and scheduler != "local":
         if "://" not in scheduler:
-            fail(f"--scheduler: expected 'local' or an address like tcp://host:8786, "
-                 f"got {scheduler!r}")
+            fail(f"--scheduler: expected 'local' or an address like tcp://host:8786, got {scheduler!r}")
         if workers is not None:
             fail("--workers: a remote scheduler's cluster sets its own workers")
     out = out if out is not None else Path("runs") / sw.name
@@ -89,8 +102,9 @@ def sweep(
     except ScenarioError as exc:
         fail(str(exc))
     except KeyboardInterrupt:
-        typer.echo(f"interrupted: finished runs are kept in {out}; "
-                   "rerun with --resume to do the rest", err=True)
+        typer.echo(
+            f"interrupted: finished runs are kept in {out}; rerun with --resume to do the rest", err=True
+        )
         raise typer.Exit(EXIT_INTERRUPTED) from None
 
     s = result.summary
@@ -99,13 +113,18 @@ def sweep(
     else:
         _print_points(result.points)
         rate = f", {s['runs_per_second']:.3g} runs/s" if s["runs_per_second"] else ""
-        typer.echo(f"{s['runs']} runs ({s['ok']} ok, {s['diverged']} diverged, "
-                   f"{s['errors']} errors, {s['resumed']} resumed) in {s['wall_seconds']:.1f} s"
-                   f"{rate} on {s['executor']}; wrote {out}")
+        typer.echo(
+            f"{s['runs']} runs ({s['ok']} ok, {s['diverged']} diverged, "
+            f"{s['errors']} errors, {s['resumed']} resumed) in {s['wall_seconds']:.1f} s"
+            f"{rate} on {s['executor']}; wrote {out}"
+        )
     failed = [r for r in result.runs if r["status"] == "error"]
     if failed:
-        typer.echo(f"error: {len(failed)} run(s) failed, e.g. run {failed[0]['run']} "
-                   f"(seed {failed[0]['seed']}): {failed[0]['error']}", err=True)
+        typer.echo(
+            f"error: {len(failed)} run(s) failed, e.g. run {failed[0]['run']} "
+            f"(seed {failed[0]['seed']}): {failed[0]['error']}",
+            err=True,
+        )
         raise typer.Exit(EXIT_RUN_FAILED)
 
 
@@ -122,10 +141,17 @@ def _progress(console, total: int, name: str):
         TimeRemainingColumn,
     )
 
-    return Progress(TextColumn("[progress.description]{task.description}"), BarColumn(),
-                    MofNCompleteColumn(), TextColumn("{task.fields[bad]} not ok"),
-                    TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(),
-                    console=console, transient=False)
+    return Progress(
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[bad]} not ok"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    )
 
 
 def _print_points(points: list[dict]) -> None:
@@ -144,8 +170,9 @@ def _print_points(points: list[dict]) -> None:
         cells += [str(p["runs"]), str(p["ok"]), _fmt(p["success_rate"])]
         for name in shown:
             st = _stat(p["metrics"], name)
-            cells.append("-" if st.get("median") is None else
-                         f"{st['median']:.3g} [{st['p5']:.3g}, {st['p95']:.3g}]")
+            cells.append(
+                "-" if st.get("median") is None else f"{st['median']:.3g} [{st['p5']:.3g}, {st['p95']:.3g}]"
+            )
         table.add_row(*cells)
     Console().print(table)
 
@@ -167,15 +194,23 @@ def _fmt(value) -> str:
 def compare(
     a: Annotated[str, typer.Argument(help="Run file, sweep folder or metrics JSON.", metavar="A")],
     b: Annotated[str, typer.Argument(help="Run file, sweep folder or metrics JSON.", metavar="B")],
-    rtol: Annotated[float | None, typer.Option(
-        "--rtol", min=0, help="Relative tolerance (default: a baseline's own, else 1e-6).")] = None,
-    atol: Annotated[float | None, typer.Option(
-        "--atol", min=0, help="Absolute tolerance (default: a baseline's own, else 0).")] = None,
-    metrics: Annotated[str | None, typer.Option(
-        "--metrics", help="Comma-separated metrics, prefixes or globs "
-                          "(default: all but timing).")] = None,
-    stat: Annotated[str, typer.Option(
-        "--stat", help="Statistic compared for sweeps: median, mean, std, p5, p95.")] = "median",
+    rtol: Annotated[
+        float | None,
+        typer.Option("--rtol", min=0, help="Relative tolerance (default: a baseline's own, else 1e-6)."),
+    ] = None,
+    atol: Annotated[
+        float | None,
+        typer.Option("--atol", min=0, help="Absolute tolerance (default: a baseline's own, else 0)."),
+    ] = None,
+    metrics: Annotated[
+        str | None,
+        typer.Option(
+            "--metrics", help="Comma-separated metrics, prefixes or globs (default: all but timing)."
+        ),
+    ] = None,
+    stat: Annotated[
+        str, typer.Option("--stat", help="Statistic compared for sweeps: median, mean, std, p5, p95.")
+    ] = "median",
 ) -> None:
     """Compare metrics of two runs, sweeps or baselines; exit 1 if any is beyond tolerance."""
     from .cli import fail

@@ -156,8 +156,9 @@ def _sweep_side(path: Path, points: Any, stat: str) -> Side:
             values.update({name: stats.get(stat) for name, stats in p["metrics"].items()})
             out.append((dict(p.get("overrides") or {}), values))
         except (KeyError, AttributeError, TypeError):
-            raise ScenarioError(f"{path}: not a gyrocli sweep aggregate (a point without "
-                                "'metrics')") from None
+            raise ScenarioError(
+                f"{path}: not a gyrocli sweep aggregate (a point without 'metrics')"
+            ) from None
     return Side(path, "sweep", out, stat=stat)
 
 
@@ -191,8 +192,9 @@ def load_side(path: str | Path, stat: str = "median") -> Side:
         agg = path / AGGREGATES_JSON
         if not agg.is_file():
             if (path / MANIFEST).is_file():
-                raise ScenarioError(f"{path}: unfinished sweep (no {AGGREGATES_JSON}); "
-                                    "finish it with gyro sweep --resume")
+                raise ScenarioError(
+                    f"{path}: unfinished sweep (no {AGGREGATES_JSON}); finish it with gyro sweep --resume"
+                )
             raise ScenarioError(f"{path}: not a sweep folder (no {AGGREGATES_JSON})")
         path = agg
     if not path.is_file():
@@ -223,16 +225,16 @@ def _select(names: list[str], patterns: list[str] | None) -> list[str]:
         return [n for n in names if n not in TIMING]
     chosen: dict[str, None] = {}
     for pat in patterns:
-        hits = [n for n in names
-                if n == pat or n.startswith(pat + ".") or fnmatch.fnmatchcase(n, pat)]
+        hits = [n for n in names if n == pat or n.startswith(pat + ".") or fnmatch.fnmatchcase(n, pat)]
         if not hits:
             raise ScenarioError(f"--metrics: no metric {pat!r} on either side")
         chosen.update(dict.fromkeys(hits))
     return list(chosen)
 
 
-def compare(a: Side, b: Side, rtol: float | None = None, atol: float | None = None,
-            metrics: list[str] | None = None) -> Comparison:
+def compare(
+    a: Side, b: Side, rtol: float | None = None, atol: float | None = None, metrics: list[str] | None = None
+) -> Comparison:
     """Compare two sides point by point.
 
     Parameters
@@ -261,8 +263,9 @@ def compare(a: Side, b: Side, rtol: float | None = None, atol: float | None = No
     pb = {_key(p): (p, v) for p, v in b.points}
     if pa.keys() != pb.keys():
         missing = next(iter((pa.keys() - pb.keys()) or (pb.keys() - pa.keys())))
-        raise ScenarioError(f"{a.path} and {b.path} have different grid points "
-                            f"(e.g. {missing} is on one side only)")
+        raise ScenarioError(
+            f"{a.path} and {b.path} have different grid points (e.g. {missing} is on one side only)"
+        )
     names_a = list(dict.fromkeys(k for _, v in a.points for k in v))
     names_b = list(dict.fromkeys(k for _, v in b.points for k in v))
     both = [n for n in names_a if n in names_b]
@@ -277,8 +280,7 @@ def compare(a: Side, b: Side, rtol: float | None = None, atol: float | None = No
         for name in chosen:
             x, y = va.get(name, missing), vb.get(name, missing)
             ok = x is not missing and y is not missing and within(x, y, rtol, atol)
-            rows.append(Row(point, name, None if x is missing else x,
-                            None if y is missing else y, ok))
+            rows.append(Row(point, name, None if x is missing else x, None if y is missing else y, ok))
     only_a = [n for n in names_a if n not in names_b and n not in TIMING]
     only_b = [n for n in names_b if n not in names_a and n not in TIMING]
     if metrics is not None:
@@ -294,9 +296,14 @@ def _pick(given: float | None, *fallbacks: float | None) -> float:
     raise AssertionError("unreachable: the last fallback is a number")
 
 
-def compare_paths(a: str | Path, b: str | Path, rtol: float | None = None,
-                  atol: float | None = None, metrics: list[str] | None = None,
-                  stat: str = "median") -> Comparison:
+def compare_paths(
+    a: str | Path,
+    b: str | Path,
+    rtol: float | None = None,
+    atol: float | None = None,
+    metrics: list[str] | None = None,
+    stat: str = "median",
+) -> Comparison:
     """Load two paths and compare them (what ``gyro compare`` does).
 
     Parameters
@@ -354,8 +361,15 @@ def render(cmp: Comparison, a: str, b: str, console=None) -> None:
             table.add_column(name, justify="right")
         table.add_column("")
         for r in rows:
-            table.add_row(r.metric, _fmt(r.a), _fmt(r.b), _fmt(r.diff), _fmt(r.rel),
-                          "ok" if r.ok else "FAIL", style=None if r.ok else "bold red")
+            table.add_row(
+                r.metric,
+                _fmt(r.a),
+                _fmt(r.b),
+                _fmt(r.diff),
+                _fmt(r.rel),
+                "ok" if r.ok else "FAIL",
+                style=None if r.ok else "bold red",
+            )
         console.print(table)
     for label, names in (("A", cmp.only_a), ("B", cmp.only_b)):
         if names:

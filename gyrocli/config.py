@@ -9,7 +9,7 @@ from __future__ import annotations
 import copy
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -33,7 +33,9 @@ NonNegative = Annotated[float, Field(ge=0)]
 
 class Orbit(_Block):
     semi_major: Positive = Field(1.0e-6, description="initial semi-major axis a (m)")
-    semi_minor: float = Field(0.3e-6, description="initial semi-minor axis b (m); sign sets the direction of travel")
+    semi_minor: float = Field(
+        0.3e-6, description="initial semi-minor axis b (m); sign sets the direction of travel"
+    )
     inclination_deg: float = Field(0.0, description="initial inclination of the major axis (deg)")
 
 
@@ -45,11 +47,11 @@ class Event(_Block):
 
     time_s: NonNegative = Field(description="when the change happens (s)")
     parameter: PhysicalName = Field(description="which true parameter changes")
-    scale: Optional[Positive] = Field(None, description="multiply the parameter by this")
-    value: Optional[float] = Field(None, description="or set it to this value (SI)")
+    scale: Positive | None = Field(None, description="multiply the parameter by this")
+    value: float | None = Field(None, description="or set it to this value (SI)")
 
     @model_validator(mode="after")
-    def _one_of(self) -> "Event":
+    def _one_of(self) -> Event:
         if (self.scale is None) == (self.value is None):
             raise ValueError("give exactly one of scale and value")
         return self
@@ -73,7 +75,9 @@ def plant_at(base: dict[str, float], events: list, drifts: list, t: float) -> di
     for dr in drifts:
         if t > dr.start_s:
             tau = t - dr.start_s
-            out[dr.parameter] *= (1 + dr.rate_per_s * tau) if dr.kind == "linear" else math.exp(dr.rate_per_s * tau)
+            out[dr.parameter] *= (
+                (1 + dr.rate_per_s * tau) if dr.kind == "linear" else math.exp(dr.rate_per_s * tau)
+            )
     return out
 
 
@@ -100,13 +104,15 @@ class Plant(_Block):
     angular_acceleration: bool = Field(False, description="include m Omega' (y, -x), left out by the paper")
     events: list[Event] = Field(default_factory=list, description="sudden changes of true parameters")
     drift: list[Drift] = Field(default_factory=list, description="slow drifts of true parameters")
-    drift_update_s: Positive = Field(1.0e-3, description="drifts are applied piecewise constant, this often (s)")
+    drift_update_s: Positive = Field(
+        1.0e-3, description="drifts are applied piecewise constant, this often (s)"
+    )
 
     def base(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in PARAMETERS}
 
     @model_validator(mode="after")
-    def _positive_definite(self) -> "Plant":
+    def _positive_definite(self) -> Plant:
         check_physical(self.base(), "plant")
         for i, ev in enumerate(sorted(self.events, key=lambda e: e.time_s)):
             check_physical(plant_at(self.base(), self.events, [], ev.time_s), f"plant.events.{i}")
@@ -115,8 +121,11 @@ class Plant(_Block):
 
 class Noise(_Block):
     measurement: Literal["velocity", "position"] = Field(
-        "velocity", description="what is measured: velocity (paper) or position")
-    sigma: NonNegative = Field(2.0e-5, description="white measurement noise std per sample (m/s, or m for position)")
+        "velocity", description="what is measured: velocity (paper) or position"
+    )
+    sigma: NonNegative = Field(
+        2.0e-5, description="white measurement noise std per sample (m/s, or m for position)"
+    )
 
 
 class _RateBase(_Block):
@@ -156,11 +165,13 @@ class RateChirp(_RateBase):
 
 class RateTable(_RateBase):
     kind: Literal["table"]
-    file: str = Field(description="CSV file of two columns, time (s) and rate (deg/s); relative to the scenario")
+    file: str = Field(
+        description="CSV file of two columns, time (s) and rate (deg/s); relative to the scenario"
+    )
 
 
 Rate = Annotated[
-    Union[RatePaper, RateConstant, RateStep, RateSine, RateChirp, RateTable],
+    RatePaper | RateConstant | RateStep | RateSine | RateChirp | RateTable,
     Field(discriminator="kind"),
 ]
 
@@ -180,45 +191,73 @@ ParamMap = dict[Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"], float]
 THETA_KEYS = Literal["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"]
 
 
-GAMMA0_DEFAULT = {"omega": 1.0, "kxx_m": 1e-6, "kyy_m": 1e-6, "kxy_m": 1e-6,
-                  "dxx_m": 1e-6, "dyy_m": 1e-6, "dxy_m": 1e-6, "inv_m": 1e-6}
-PROCESS_NOISE_DEFAULT = {"omega": 1.0e4, "kxx_m": 1e-3, "kyy_m": 1e-3, "kxy_m": 1e-3,
-                         "dxx_m": 1e-3, "dyy_m": 1e-3, "dxy_m": 1e-3, "inv_m": 1e-3}
+GAMMA0_DEFAULT = {
+    "omega": 1.0,
+    "kxx_m": 1e-6,
+    "kyy_m": 1e-6,
+    "kxy_m": 1e-6,
+    "dxx_m": 1e-6,
+    "dyy_m": 1e-6,
+    "dxy_m": 1e-6,
+    "inv_m": 1e-6,
+}
+PROCESS_NOISE_DEFAULT = {
+    "omega": 1.0e4,
+    "kxx_m": 1e-3,
+    "kyy_m": 1e-3,
+    "kxy_m": 1e-3,
+    "dxx_m": 1e-3,
+    "dyy_m": 1e-3,
+    "dxy_m": 1e-3,
+    "inv_m": 1e-3,
+}
 
 
 class Observer(_Block):
     kind: Literal["lyapunov", "ekf"] = Field(
-        "lyapunov", description="observer: lyapunov (the paper's) or ekf (extended Kalman filter, fading memory)")
+        "lyapunov",
+        description="observer: lyapunov (the paper's) or ekf (extended Kalman filter, fading memory)",
+    )
     ekf: EkfSettings = Field(default_factory=EkfSettings, description="settings of the EKF (kind: ekf)")
-    initial_error: Union[float, ParamMap] = Field(
-        0.2, description="relative error of the initial estimates as the observer holds them (kxx: kxx/m, "
-        "..., m: 1/m): one number for all, as the paper, or per parameter")
+    initial_error: float | ParamMap = Field(
+        0.2,
+        description="relative error of the initial estimates as the observer holds them (kxx: kxx/m, "
+        "..., m: 1/m): one number for all, as the paper, or per parameter",
+    )
     initial_omega_dps: float = Field(0.0, description="initial rate estimate (deg/s)")
     l31: Positive = Field(1.0e4, description="velocity-row observer gain on x (1/s; position mode: 1/s^2)")
     l42: Positive = Field(1.0e4, description="velocity-row observer gain on y (1/s; position mode: 1/s^2)")
     position_gain: Positive = Field(2.0e4, description="position-row gain, position measurement only (1/s)")
     gain_law: Literal["least_squares", "constant"] = Field(
-        "least_squares", description="adaptation gain Gamma: least-squares law (docs/kernel.md) or constant")
+        "least_squares", description="adaptation gain Gamma: least-squares law (docs/kernel.md) or constant"
+    )
     update: Literal["paper", "filtered", "augmented"] = Field(
         "augmented",
         description="update direction: the paper's regressor*innovation, the filtered regressor, "
-        "or the filtered regressor on the augmented error")
-    gamma0: Union[Positive, dict[THETA_KEYS, Positive]] = Field(
+        "or the filtered regressor on the augmented error",
+    )
+    gamma0: Positive | dict[THETA_KEYS, Positive] = Field(
         default_factory=lambda: dict(GAMMA0_DEFAULT),
         description="initial Gamma diagonal, scaled coordinates (one number, or per parameter: "
-        "the ones not named keep their default)")
+        "the ones not named keep their default)",
+    )
     process_noise: dict[THETA_KEYS, NonNegative] = Field(
         default_factory=lambda: dict(PROCESS_NOISE_DEFAULT),
         description="diagonal added to Gamma per second (scaled units): a random walk per estimate "
-        "(the ones not named keep their default)")
+        "(the ones not named keep their default)",
+    )
     process_noise_decay_s: NonNegative = Field(
-        0.1, description="time constant of the fading of the process noise on all but omega (s); 0: constant")
-    assumed_sigma: Optional[Positive] = Field(
-        None, description="noise std the least-squares weight assumes (m/s); default noise.sigma")
+        0.1, description="time constant of the fading of the process noise on all but omega (s); 0: constant"
+    )
+    assumed_sigma: Positive | None = Field(
+        None, description="noise std the least-squares weight assumes (m/s); default noise.sigma"
+    )
     omega_scale: Positive = Field(1.0, description="scale of the rate in the scaled coordinates (rad/s)")
     adapt: list[THETA_KEYS] = Field(
         default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],
-        description="which estimates adapt; the others stay at their initial value")
+        description="which estimates adapt; the others stay at their initial value",
+    )
+
     @field_validator("gamma0", "process_noise", mode="before")
     @classmethod
     def _merge_with_defaults(cls, value, info):
@@ -230,13 +269,16 @@ class Observer(_Block):
 
     initial_state: Literal["measured", "zero", "true"] = Field(
         "measured",
-        description="initial state estimate: measured velocity and zero position, all zero, or the true state")
+        description="initial state estimate: measured velocity and zero position, all zero, "
+        "or the true state",
+    )
 
 
 class Controller(_Block):
     w0_hz: Positive = Field(3200.0, description="designated resonant frequency w0/(2 pi) (Hz)")
     use_true_parameters: bool = Field(
-        False, description="cancel the true parameters (the paper's ideal compensation, section 6)")
+        False, description="cancel the true parameters (the paper's ideal compensation, section 6)"
+    )
 
 
 class Angle(_Block):
@@ -244,7 +286,10 @@ class Angle(_Block):
     cutoff_hz: Positive = Field(200.0, description="low-pass corner (Hz)")
     lag_compensation: bool = Field(True, description="score the angle shifted by the filter's DC group delay")
     flow: Literal["lowpass", "bandpass"] = Field(
-        "lowpass", description="lowpass: eq. 11 then LPF (Fig. 3); bandpass: band-pass the states around w0 first (Fig. 13)")
+        "lowpass",
+        description="lowpass: eq. 11 then LPF (Fig. 3); bandpass: band-pass the states "
+        "around w0 first (Fig. 13)",
+    )
     bandpass_half_width_hz: Positive = Field(1000.0, description="half-width of the band-pass around w0 (Hz)")
     bandpass_order: Annotated[int, Field(ge=1, le=8)] = Field(2, description="band-pass Butterworth order")
 
@@ -253,16 +298,28 @@ class Simulation(_Block):
     duration: Positive = Field(1.0, description="simulated time (s)")
     sample_rate: Positive = Field(200.0e3, description="sample rate of measurement and noise (Hz)")
     substeps: Annotated[int, Field(ge=1, le=64)] = Field(1, description="RK4 sub-steps per sample")
-    chunk_steps: Annotated[int, Field(ge=1000)] = Field(100_000, description="samples per kernel call (bounds memory)")
+    chunk_steps: Annotated[int, Field(ge=1000)] = Field(
+        100_000, description="samples per kernel call (bounds memory)"
+    )
     runaway_m: Positive = Field(1.0e-3, description="a position above this (m) stops the run as diverged")
     mode: Literal["continuous", "sampled"] = Field(
-        "continuous", description="continuous control (the paper), or a DAC zero-order hold and ADC at sample_rate")
-    delay_samples: Annotated[int, Field(ge=0, le=8)] = Field(0, description="sampled: computation delay (samples)")
+        "continuous",
+        description="continuous control (the paper), or a DAC zero-order hold and ADC at sample_rate",
+    )
+    delay_samples: Annotated[int, Field(ge=0, le=8)] = Field(
+        0, description="sampled: computation delay (samples)"
+    )
     predict: bool = Field(False, description="sampled: predict the state (delay + 1/2) samples ahead")
-    sinc_correction: bool = Field(False, description="sampled: divide the feedback by the hold's sinc(w0 dt/2)")
-    dac_bits: Optional[Annotated[int, Field(ge=2, le=64)]] = Field(None, description="sampled: DAC resolution (bits); none: ideal")
+    sinc_correction: bool = Field(
+        False, description="sampled: divide the feedback by the hold's sinc(w0 dt/2)"
+    )
+    dac_bits: Annotated[int, Field(ge=2, le=64)] | None = Field(
+        None, description="sampled: DAC resolution (bits); none: ideal"
+    )
     dac_full_scale_n: Positive = Field(1.0e-4, description="sampled: DAC range +- (N)")
-    adc_bits: Optional[Annotated[int, Field(ge=2, le=64)]] = Field(None, description="sampled: ADC resolution (bits); none: ideal")
+    adc_bits: Annotated[int, Field(ge=2, le=64)] | None = Field(
+        None, description="sampled: ADC resolution (bits); none: ideal"
+    )
     adc_full_scale: Positive = Field(0.04, description="sampled: ADC range +- (m/s, or m for position)")
 
 
@@ -275,11 +332,15 @@ class Metrics(_Block):
     state_window: Window = Field((0.005, 0.01), description="state error window (s)")
     convergence_tol: Positive = Field(0.01, description="relative error that counts as converged")
     convergence_params: list[Literal["m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"]] = Field(
-        default_factory=lambda: ["m", "kxx", "kyy", "kxy"], description="parameters that must converge")
+        default_factory=lambda: ["m", "kxx", "kyy", "kxy"], description="parameters that must converge"
+    )
     attribution: bool = Field(
-        False, description="also run with the true parameters in the controller and split the angle error")
+        False, description="also run with the true parameters in the controller and split the angle error"
+    )
     allan: bool = Field(False, description="overlapping Allan deviation of the angle and rate errors")
-    allan_rate_hz: Positive = Field(1000.0, description="samples are block-averaged to this rate for the ADEV (Hz)")
+    allan_rate_hz: Positive = Field(
+        1000.0, description="samples are block-averaged to this rate for the ADEV (Hz)"
+    )
 
 
 SIGNALS = ("states", "estimates", "parameters", "control", "measurement", "angle")
@@ -287,7 +348,8 @@ SIGNALS = ("states", "estimates", "parameters", "control", "measurement", "angle
 
 class Output(_Block):
     signals: list[Literal["states", "estimates", "parameters", "control", "measurement", "angle"]] = Field(
-        default_factory=lambda: list(SIGNALS), description="groups of traces to store")
+        default_factory=lambda: list(SIGNALS), description="groups of traces to store"
+    )
     decimate: Annotated[int, Field(ge=1)] = Field(1, description="store every n-th sample")
     compression: Literal["none", "gzip", "lzf"] = Field("none", description="HDF5 compression")
     traces: bool = Field(True, description="store traces at all (off: metrics only)")
@@ -295,7 +357,9 @@ class Output(_Block):
 
 class Reference(_Block):
     source: str = Field("", description="where the reference figures come from")
-    metrics: dict[str, Any] = Field(default_factory=dict, description="reported figures, keyed as our metrics")
+    metrics: dict[str, Any] = Field(
+        default_factory=dict, description="reported figures, keyed as our metrics"
+    )
 
 
 class Scenario(_Block):
@@ -315,7 +379,7 @@ class Scenario(_Block):
     reference: Reference = Field(default_factory=Reference)
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Scenario":
+    def _consistent(self) -> Scenario:
         sim, p = self.simulation, self.plant
         nyquist = sim.sample_rate / 2
         natural = max(math.sqrt(p.kxx / p.m), math.sqrt(p.kyy / p.m)) / (2 * math.pi)
@@ -324,31 +388,41 @@ class Scenario(_Block):
         if f_max >= nyquist:
             raise ValueError(
                 f"simulation.sample_rate: {sim.sample_rate:g} Hz cannot resolve {f_max:g} Hz "
-                "(w0, natural frequency or beta); it must exceed twice that")
+                "(w0, natural frequency or beta); it must exceed twice that"
+            )
         if self.angle.cutoff_hz >= nyquist:
-            raise ValueError(f"angle.cutoff_hz: {self.angle.cutoff_hz:g} Hz is at or above Nyquist ({nyquist:g} Hz)")
+            raise ValueError(
+                f"angle.cutoff_hz: {self.angle.cutoff_hz:g} Hz is at or above Nyquist ({nyquist:g} Hz)"
+            )
         h = 1.0 / (sim.sample_rate * sim.substeps)
         for key in ("l31", "l42"):
             gain = getattr(self.observer, key)
             rate = gain if self.noise.measurement == "velocity" else math.sqrt(gain)
             if rate * h > 2.5:  # RK4's stability limit on the real axis is 2.78
-                raise ValueError(f"observer.{key}: {gain:g} is too fast for the step; raise simulation.substeps")
+                raise ValueError(
+                    f"observer.{key}: {gain:g} is too fast for the step; raise simulation.substeps"
+                )
         for key in ("angle_window", "param_window", "state_window"):
             t0, t1 = getattr(self.metrics, key)
             if not (0 <= t0 < t1 <= sim.duration + 1e-12):
-                raise ValueError(f"metrics.{key}: [{t0:g}, {t1:g}] s is not inside the run (0 to {sim.duration:g} s)")
+                raise ValueError(
+                    f"metrics.{key}: [{t0:g}, {t1:g}] s is not inside the run (0 to {sim.duration:g} s)"
+                )
         if sim.mode == "continuous":
             for key in ("delay_samples", "dac_bits", "adc_bits"):
                 if getattr(sim, key):
                     raise ValueError(f"simulation.{key}: needs simulation.mode: sampled")
         if self.angle.flow == "bandpass" and self.angle.bandpass_half_width_hz >= self.controller.w0_hz:
-            raise ValueError("angle.bandpass_half_width_hz: the band must lie above 0 Hz (half-width < w0_hz)")
+            raise ValueError(
+                "angle.bandpass_half_width_hz: the band must lie above 0 Hz (half-width < w0_hz)"
+            )
         for i, ev in enumerate(self.plant.events):
             if ev.time_s > sim.duration:
                 raise ValueError(f"plant.events.{i}.time_s: {ev.time_s:g} s is after the end of the run")
         if self.plant.drift:
-            check_physical(plant_at(self.plant.base(), self.plant.events, self.plant.drift, sim.duration),
-                           "plant.drift")
+            check_physical(
+                plant_at(self.plant.base(), self.plant.events, self.plant.drift, sim.duration), "plant.drift"
+            )
         err = self.observer.initial_error
         errors = err.values() if isinstance(err, dict) else [err]
         if any(e <= -1 for e in errors):
@@ -456,9 +530,13 @@ def scenario_yaml(scenario: Scenario) -> str:
 
 def reference_markdown() -> str:
     """Every scenario key with its default and description, generated from the models."""
-    lines = ["# Scenario reference", "",
-             "Generated from `gyrocli/config.py` by `python scripts/gen_reference.py`; do not edit.",
-             "Every key can be set from the command line: `gyro run S.yaml --set dotted.key=value`.", ""]
+    lines = [
+        "# Scenario reference",
+        "",
+        "Generated from `gyrocli/config.py` by `python scripts/gen_reference.py`; do not edit.",
+        "Every key can be set from the command line: `gyro run S.yaml --set dotted.key=value`.",
+        "",
+    ]
 
     def walk(model: type[BaseModel], prefix: str) -> None:
         rows = []
@@ -468,8 +546,12 @@ def reference_markdown() -> str:
             ann = info.annotation
             sub = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
             args = getattr(ann, "__args__", ())
-            if getattr(ann, "__origin__", None) is list and args and isinstance(args[0], type) \
-                    and issubclass(args[0], BaseModel):
+            if (
+                getattr(ann, "__origin__", None) is list
+                and args
+                and isinstance(args[0], type)
+                and issubclass(args[0], BaseModel)
+            ):
                 sub, key = args[0], key + "[]"  # a list of blocks: each item has these keys
             if sub is not None:
                 nested.append((key, sub))
@@ -477,18 +559,32 @@ def reference_markdown() -> str:
             if name == "rate" and prefix == "":
                 nested.append((key, None))
                 continue
-            default = "required" if info.is_required() else f"`{info.get_default(call_default_factory=True)!r}`"
+            default = (
+                "required" if info.is_required() else f"`{info.get_default(call_default_factory=True)!r}`"
+            )
             rows.append(f"| `{key}` | {default} | {info.description or ''} |")
         if rows:
-            lines.extend([f"## `{prefix.rstrip('.') or 'top level'}`", "", "| key | default | meaning |",
-                          "|---|---|---|", *rows, ""])
+            lines.extend(
+                [
+                    f"## `{prefix.rstrip('.') or 'top level'}`",
+                    "",
+                    "| key | default | meaning |",
+                    "|---|---|---|",
+                    *rows,
+                    "",
+                ]
+            )
         for key, sub in nested:
             if sub is None:
-                lines.extend([f"## `rate` (one of, by `rate.kind`)", ""])
+                lines.extend(["## `rate` (one of, by `rate.kind`)", ""])
                 for cls in (RatePaper, RateConstant, RateStep, RateSine, RateChirp, RateTable):
                     kind = cls.model_fields["kind"].annotation.__args__[0]
-                    lines.append(f"- `kind: {kind}`: " + "; ".join(
-                        f"`{n}` ({f.description})" for n, f in cls.model_fields.items() if n != "kind"))
+                    lines.append(
+                        f"- `kind: {kind}`: "
+                        + "; ".join(
+                            f"`{n}` ({f.description})" for n, f in cls.model_fields.items() if n != "kind"
+                        )
+                    )
                 lines.append("")
             else:
                 walk(sub, key + ".")

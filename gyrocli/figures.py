@@ -35,13 +35,15 @@ SIZES: dict[str, tuple[float, float]] = {
     "sweep_heatmap": (14.0, 10.0),
     "sweep_success": (10.0, 6.5),
 }
+
+
 # Fixed margins (figure fractions) per figure: a constrained layout gives the same look but
 # doubles the rendering time (it measures every tick label twice), and the paper's run must
 # report in a few seconds.
-def _margins(left: float, right: float, bottom: float, top: float, wspace: float = 0.2,
-             hspace: float = 0.2) -> dict[str, float]:
-    return {"left": left, "right": right, "bottom": bottom, "top": top, "wspace": wspace,
-            "hspace": hspace}
+def _margins(
+    left: float, right: float, bottom: float, top: float, wspace: float = 0.2, hspace: float = 0.2
+) -> dict[str, float]:
+    return {"left": left, "right": right, "bottom": bottom, "top": top, "wspace": wspace, "hspace": hspace}
 
 
 MARGINS: dict[str, dict[str, float]] = {
@@ -59,8 +61,13 @@ MARGINS["fig12_event_angle"] = MARGINS["fig10_angle"]
 ENVELOPE_BINS = 1200  # about one bin per pixel column of a panel
 TRUE_COLOR, EST_COLOR, ERR_COLOR, ALT_COLOR = "#1f3b73", "#e07b00", "#b22222", "#2e8b57"
 PARAM_LABELS = {
-    "kxx_m": r"$k_{xx}/m$", "kyy_m": r"$k_{yy}/m$", "kxy_m": r"$k_{xy}/m$",
-    "dxx_m": r"$d_{xx}/m$", "dyy_m": r"$d_{yy}/m$", "dxy_m": r"$d_{xy}/m$", "inv_m": r"$1/m$",
+    "kxx_m": r"$k_{xx}/m$",
+    "kyy_m": r"$k_{yy}/m$",
+    "kxy_m": r"$k_{xy}/m$",
+    "dxx_m": r"$d_{xx}/m$",
+    "dyy_m": r"$d_{yy}/m$",
+    "dxy_m": r"$d_{xy}/m$",
+    "inv_m": r"$1/m$",
 }
 PHYS_ORDER = ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy")
 
@@ -262,9 +269,19 @@ def envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
     return t[::per][:groups], lo, hi
 
 
-def trace(ax, t: np.ndarray, y: np.ndarray, *, color: str, label: str | None = None,
-          lw: float = 0.8, alpha: float = 0.3, bins: int = ENVELOPE_BINS, band: bool = False,
-          **kw) -> None:
+def trace(
+    ax,
+    t: np.ndarray,
+    y: np.ndarray,
+    *,
+    color: str,
+    label: str | None = None,
+    lw: float = 0.8,
+    alpha: float = 0.3,
+    bins: int = ENVELOPE_BINS,
+    band: bool = False,
+    **kw,
+) -> None:
     """Draw ``y(t)`` without aliasing: sample by sample when short, else its min/max envelope.
 
     Parameters
@@ -307,8 +324,7 @@ def upper_envelope(t: np.ndarray, y: np.ndarray, bins: int = ENVELOPE_BINS):
     return (t, y) if env is None else (env[0], env[2])
 
 
-def shade(ax, span: tuple[float, float] | None, label: str | None = None,
-          color: str = "0.85") -> None:
+def shade(ax, span: tuple[float, float] | None, label: str | None = None, color: str = "0.85") -> None:
     """Shade a time window (a metric's window) behind the data."""
     if span is not None:
         ax.axvspan(span[0], span[1], color=color, alpha=0.6, lw=0, zorder=0, label=label)
@@ -354,9 +370,11 @@ def note(fig: Figure, text: str) -> None:
     fig.text(0.005, 0.005, text, fontsize=8, color="0.35", ha="left", va="bottom")
 
 
-ENVELOPE_NOTE = ("Long traces show the minimum and maximum of the full-rate samples in each pixel column "
-                 "(a band, or one line through both): no subsampling, so the 3 kHz orbit cannot alias. "
-                 "Short spans are drawn sample by sample.")
+ENVELOPE_NOTE = (
+    "Long traces show the minimum and maximum of the full-rate samples in each pixel column "
+    "(a band, or one line through both): no subsampling, so the 3 kHz orbit cannot alias. "
+    "Short spans are drawn sample by sample."
+)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -381,8 +399,12 @@ def fig_states(d: RunData) -> Figure:
     """
     fig = new_figure("fig06_states")
     axes = grid(fig, "fig06_states", 4, 3)
-    rows = [("x", "x_hat", 1e6, "µm", r"$x$"), ("y", "y_hat", 1e6, "µm", r"$y$"),
-            ("vx", "vx_hat", 1e3, "mm/s", r"$\dot x$"), ("vy", "vy_hat", 1e3, "mm/s", r"$\dot y$")]
+    rows = [
+        ("x", "x_hat", 1e6, "µm", r"$x$"),
+        ("y", "y_hat", 1e6, "µm", r"$y$"),
+        ("vx", "vx_hat", 1e3, "mm/s", r"$\dot x$"),
+        ("vy", "vy_hat", 1e3, "mm/s", r"$\dot y$"),
+    ]
     err_scale = {"x": (1e6, "µm"), "y": (1e6, "µm"), "vx": (1e6, "µm/s"), "vy": (1e6, "µm/s")}
     std_key = {"x": "x_um", "y": "y_um", "vx": "vx_um_s", "vy": "vy_um_s"}
     t = d.t
@@ -397,15 +419,17 @@ def fig_states(d: RunData) -> Figure:
         trace(a_full, t, ye, color=EST_COLOR, label="estimated", band=True)
         a_full.set_ylabel(f"{sym} ({unit})")
         a_zoom.plot(t[zoom] * 1e3, yt[zoom], color=TRUE_COLOR, lw=1.2, label="true")
-        a_zoom.plot(t[zoom] * 1e3, ye[zoom], color=EST_COLOR, lw=1.0, ls="--", marker=".",
-                    ms=2.5, label="estimated")
+        a_zoom.plot(
+            t[zoom] * 1e3, ye[zoom], color=EST_COLOR, lw=1.0, ls="--", marker=".", ms=2.5, label="estimated"
+        )
         a_zoom.set_ylabel(f"{sym} ({unit})")
         es, eu = err_scale[true]
         err = (d.traces[est] - d.traces[true]) * es
         std = d.metrics.get("state_error_std", {}).get(std_key[true])
         ref = d.reference.get(f"state_error_std.{std_key[true]}")
-        shade(a_err, (sw[0] * 1e3, sw[1] * 1e3),
-              label=f"std {sw[0]:g}-{sw[1]:g} s: {fmt(std)} {eu}{paper(ref)}")
+        shade(
+            a_err, (sw[0] * 1e3, sw[1] * 1e3), label=f"std {sw[0]:g}-{sw[1]:g} s: {fmt(std)} {eu}{paper(ref)}"
+        )
         trace(a_err, t[err_span] * 1e3, err[err_span], color=ERR_COLOR, label="estimated - true")
         lim = robust_limits(err[settled])
         if lim:
@@ -435,8 +459,9 @@ def _omega_lowpassed(d: RunData, omega_hat_dps: np.ndarray) -> np.ndarray | None
     return signal.sosfiltfilt(sos, good, padlen=padlen)
 
 
-def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None = None,
-                   nominal: bool = False) -> Figure:
+def fig_parameters(
+    d: RunData, name: str = "fig07_parameters", title: str | None = None, nominal: bool = False
+) -> Figure:
     """Fig. 7 (or 11): the eight estimated parameters, seven of them normalised by the truth.
 
     The rate panel shows the estimate against the true rate in deg/s, since the true rate is
@@ -470,11 +495,21 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     def guides(ax, labels: bool = False):
         shade(ax, pw, label=f"parameter-error window {pw[0]:g}-{pw[1]:g} s" if labels else None)
         if paper_conv is not None:
-            ax.axvline(paper_conv, color="k", ls="--", lw=0.9,
-                       label=f"paper: converged by {paper_conv:g} s" if labels else None)
+            ax.axvline(
+                paper_conv,
+                color="k",
+                ls="--",
+                lw=0.9,
+                label=f"paper: converged by {paper_conv:g} s" if labels else None,
+            )
         if ours_conv is not None:
-            ax.axvline(ours_conv, color=ALT_COLOR, ls=":", lw=1.2,
-                       label=f"ours: converged at {ours_conv:.3g} s" if labels else None)
+            ax.axvline(
+                ours_conv,
+                color=ALT_COLOR,
+                ls=":",
+                lw=1.2,
+                label=f"ours: converged at {ours_conv:.3g} s" if labels else None,
+            )
         mark_events(ax, d.events)
 
     ax = axes[0]
@@ -483,12 +518,21 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     trace(ax, t, om_hat, color=EST_COLOR, label=r"$\hat\Omega$", band=True)
     lp = _omega_lowpassed(d, om_hat)
     if lp is not None:
-        trace(ax, t, lp, color="saddlebrown", lw=1.0,
-              label=rf"$\hat\Omega$ low-passed ({d.lpf_cutoff_hz:g} Hz, zero-phase)")
+        trace(
+            ax,
+            t,
+            lp,
+            color="saddlebrown",
+            lw=1.0,
+            label=rf"$\hat\Omega$ low-passed ({d.lpf_cutoff_hz:g} Hz, zero-phase)",
+        )
     trace(ax, t, np.degrees(d.traces["omega"]), color=TRUE_COLOR, lw=1.2, label=r"true $\Omega$")
     std = d.metrics.get("omega_error_std_dps")
-    ax.set_title(rf"$\Omega$: error std {pw[0]:g}-{pw[1]:g} s = {fmt(std)} deg/s"
-                 + paper(d.reference.get("omega_error_std_dps")), fontsize=9)
+    ax.set_title(
+        rf"$\Omega$: error std {pw[0]:g}-{pw[1]:g} s = {fmt(std)} deg/s"
+        + paper(d.reference.get("omega_error_std_dps")),
+        fontsize=9,
+    )
     lim = robust_limits(om_hat[window(t, min(pw[0], d.duration / 2), d.duration)], q=0.998)
     true_peak = float(np.nanmax(np.abs(np.degrees(d.traces["omega"])))) if t.size else 0.0
     if lim:
@@ -497,8 +541,15 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
     ax.legend(fontsize=7, loc="upper left")
 
     rel = d.metrics.get("param_rel_error", {})
-    phys_of = {"kxx_m": "kxx", "kyy_m": "kyy", "kxy_m": "kxy", "dxx_m": "dxx", "dyy_m": "dyy",
-               "dxy_m": "dxy", "inv_m": "m"}
+    phys_of = {
+        "kxx_m": "kxx",
+        "kyy_m": "kyy",
+        "kxy_m": "kxy",
+        "dxx_m": "dxx",
+        "dyy_m": "dyy",
+        "dxy_m": "dxy",
+        "inv_m": "m",
+    }
     for ax, (key, label) in zip(axes[1:8], PARAM_LABELS.items()):
         guides(ax)
         est = d.traces[f"{key}_hat"]
@@ -520,8 +571,11 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
             trace(ax, t, est, color=EST_COLOR, label="estimated")
             ax.set_ylabel(f"{label} estimate (SI)")
         p = phys_of[key]
-        ax.set_title(f"{label}: rms rel. error of {p} = {fmt(rel.get(p))}"
-                     + paper(d.reference.get(f"param_rel_error.{p}")), fontsize=9)
+        ax.set_title(
+            f"{label}: rms rel. error of {p} = {fmt(rel.get(p))}"
+            + paper(d.reference.get(f"param_rel_error.{p}")),
+            fontsize=9,
+        )
         ax.ticklabel_format(axis="y", useOffset=False)
         ax.legend(fontsize=7, loc="best")
 
@@ -549,8 +603,9 @@ def fig_parameters(d: RunData, name: str = "fig07_parameters", title: str | None
         ax.set_xlim(0, d.duration)
     for ax in axes[6:]:
         ax.set_xlabel("time (s)")
-    fig.suptitle((title or "Fig. 7 - the eight estimated parameters (grey: parameter-error window)")
-                 + status_suffix(d))
+    fig.suptitle(
+        (title or "Fig. 7 - the eight estimated parameters (grey: parameter-error window)") + status_suffix(d)
+    )
     note(fig, ENVELOPE_NOTE)
     return fig
 
@@ -595,8 +650,11 @@ def fig_orbit(d: RunData) -> Figure:
         ax.plot(x[0], y[0], "o", color="k", ms=5, label=f"start {t0:g} s")
         ax.plot(x[-1], y[-1], "s", color="red", ms=5, label=f"end {t1:g} s")
         turned = d.traces["angle_true"][s]
-        ax.set_title(f"{t0:g}-{t1:g} s, {x.size} samples; true rotation over the span: "
-                     f"{turned[-1] - turned[0]:+.2f} deg", fontsize=9)
+        ax.set_title(
+            f"{t0:g}-{t1:g} s, {x.size} samples; true rotation over the span: "
+            f"{turned[-1] - turned[0]:+.2f} deg",
+            fontsize=9,
+        )
         ax.legend(fontsize=8, loc="upper right")
     ax.set_xlabel(r"$x$ (µm)")
     ax.set_ylabel(r"$y$ (µm)")
@@ -620,9 +678,11 @@ def amplitude_spectrum(u: np.ndarray, fs: float) -> tuple[np.ndarray, np.ndarray
 
 def spectrum_groups(d: RunData) -> list[tuple[float, str]]:
     """The frequencies where eq. 9 puts the content of phi: w0 -+ beta (F2H) and 2 w0 (F1H)."""
-    return [(d.w0_hz - d.beta_hz, r"$F_{2H}$: $\omega_0-\beta$"),
-            (d.w0_hz + d.beta_hz, r"$F_{2H}$: $\omega_0+\beta$"),
-            (2 * d.w0_hz, r"$F_{1H}$: $2\omega_0$")]
+    return [
+        (d.w0_hz - d.beta_hz, r"$F_{2H}$: $\omega_0-\beta$"),
+        (d.w0_hz + d.beta_hz, r"$F_{2H}$: $\omega_0+\beta$"),
+        (2 * d.w0_hz, r"$F_{1H}$: $2\omega_0$"),
+    ]
 
 
 def fig_spectrum(d: RunData) -> Figure:
@@ -656,23 +716,38 @@ def fig_spectrum(d: RunData) -> Figure:
         filtered = phi
         notes.append("cutoff above the stored Nyquist: no filtering")
     if d.decimate > 1:
-        notes.append(f"phi stored every {d.decimate} samples ({fs:g} Hz): content above "
-                     f"{fs / 2:g} Hz is folded; store output.decimate: 1 for the paper's view")
+        notes.append(
+            f"phi stored every {d.decimate} samples ({fs:g} Hz): content above "
+            f"{fs / 2:g} Hz is folded; store output.decimate: 1 for the paper's view"
+        )
     f_max = min(fs / 2, max(10.0e3, 2.6 * d.w0_hz))
     after_label = rf"LPF($\phi$), Butterworth order {d.lpf_order}, {d.lpf_cutoff_hz:g} Hz"
-    for ax, u, label, color in ((a_before, phi[s], r"$\phi$ (eq. 11, unwrapped)", EST_COLOR),
-                                (a_after, filtered[s], after_label, TRUE_COLOR)):
+    for ax, u, label, color in (
+        (a_before, phi[s], r"$\phi$ (eq. 11, unwrapped)", EST_COLOR),
+        (a_after, filtered[s], after_label, TRUE_COLOR),
+    ):
         f, amp = amplitude_spectrum(u, fs)
         keep = f <= f_max
         f, amp = f[keep], np.clip(amp[keep], 1e-12, None)
         ff, hi = upper_envelope(f, amp, bins=1600)
         ax.plot(ff / 1e3, hi, color=color, lw=0.8, label=label)
-        ax.axvspan(0, d.lpf_cutoff_hz / 1e3, color="0.85", alpha=0.7, lw=0,
-                   label=rf"< {d.lpf_cutoff_hz:g} Hz: $\Omega$ (the angle)")
+        ax.axvspan(
+            0,
+            d.lpf_cutoff_hz / 1e3,
+            color="0.85",
+            alpha=0.7,
+            lw=0,
+            label=rf"< {d.lpf_cutoff_hz:g} Hz: $\Omega$ (the angle)",
+        )
         for k, (fg, text) in enumerate(spectrum_groups(d)):
             if fg < f_max:
-                ax.axvline(fg / 1e3, color=("purple", "purple", ALT_COLOR)[k], ls="--", lw=0.8,
-                           label=f"{text} = {fg / 1e3:.2f} kHz")
+                ax.axvline(
+                    fg / 1e3,
+                    color=("purple", "purple", ALT_COLOR)[k],
+                    ls="--",
+                    lw=0.8,
+                    label=f"{text} = {fg / 1e3:.2f} kHz",
+                )
         ax.set_yscale("log")
         ax.set_ylabel("amplitude (deg)")
         ax.grid(True, lw=0.3, which="both")
@@ -688,13 +763,17 @@ def fig_spectrum(d: RunData) -> Figure:
         ins.tick_params(labelsize=6.5)
         ins.set_title(f"0-{2.0 * d.lpf_cutoff_hz:g} Hz", fontsize=7, pad=2)
         ins.grid(True, lw=0.3)
-    a_before.set_title(f"before the low-pass ({t0:.4g}-{t1:.4g} s{span_note}, Hann window, "
-                       f"{1.0 / max(t1 - t0, 1e-12):.2g} Hz resolution)", fontsize=9)
+    a_before.set_title(
+        f"before the low-pass ({t0:.4g}-{t1:.4g} s{span_note}, Hann window, "
+        f"{1.0 / max(t1 - t0, 1e-12):.2g} Hz resolution)",
+        fontsize=9,
+    )
     a_after.set_title("after the low-pass" + (f" - {'; '.join(notes)}" if notes else ""), fontsize=9)
     a_after.set_xlabel("frequency (kHz)")
     a_after.set_xlim(0, f_max / 1e3)
-    fig.suptitle("Fig. 9 - frequency content of the estimated angle before and after the low-pass"
-                 + status_suffix(d))
+    fig.suptitle(
+        "Fig. 9 - frequency content of the estimated angle before and after the low-pass" + status_suffix(d)
+    )
     note(fig, "Peak-preserving: each pixel column shows the largest spectral line in it.")
     return fig
 
@@ -727,8 +806,9 @@ def event_bias(d: RunData, settle_s: float = 0.1) -> tuple[float, float] | None:
     return float(before.mean()), float(after.mean())
 
 
-def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
-              span: tuple[float, float] | None = None) -> Figure:
+def fig_angle(
+    d: RunData, name: str = "fig10_angle", title: str | None = None, span: tuple[float, float] | None = None
+) -> Figure:
     """Fig. 10 (or 12): the direct angle against the truth, its error, and the integrated rate.
 
     The compensated error is ``angle_measured(t) - angle_true(t - lag)`` with the filter's lag
@@ -764,24 +844,54 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
 
     trace(a_ang, t, true[s], color=TRUE_COLOR, lw=1.6, label="true angle")
     trace(a_ang, t, meas[s], color=EST_COLOR, lw=1.0, label=r"direct angle $-$LPF($\phi$)")
-    trace(a_ang, t - lag, meas[s], color=EST_COLOR, lw=0.8, ls="--",
-          label=f"direct angle shifted by the lag ({lag * 1e3:.2f} ms)")
+    trace(
+        a_ang,
+        t - lag,
+        meas[s],
+        color=EST_COLOR,
+        lw=0.8,
+        ls="--",
+        label=f"direct angle shifted by the lag ({lag * 1e3:.2f} ms)",
+    )
     a_ang.set_ylabel("angle (deg)")
     a_ang.set_title("direct angle measurement (offset removed over the window)" + span_note, fontsize=9)
 
     std = d.metrics.get("angle_error_std_deg")
-    trace(a_err, t, unc, color="0.55", label=f"without the lag shift (std "
-          f"{fmt(d.metrics.get('angle_error_std_uncompensated_deg'))} deg)")
-    trace(a_err, t, comp, color=ERR_COLOR, label=f"lag-shifted: std {fmt(std)} deg"
-          + paper(d.reference.get("angle_error_std_deg")))
+    trace(
+        a_err,
+        t,
+        unc,
+        color="0.55",
+        label=f"without the lag shift (std {fmt(d.metrics.get('angle_error_std_uncompensated_deg'))} deg)",
+    )
+    trace(
+        a_err,
+        t,
+        comp,
+        color=ERR_COLOR,
+        label=f"lag-shifted: std {fmt(std)} deg" + paper(d.reference.get("angle_error_std_deg")),
+    )
     a_err.axhline(0, color="k", lw=0.5)
     bias = event_bias(d) if any(t0 < e < t1 for e in d.events) else None
     if bias is not None:
         e = min(d.events)
-        a_err.hlines(bias[0], max(t0, e - 0.1), e, color="purple", lw=2.0,
-                     label=f"mean before the event {bias[0]:+.3g} deg")
-        a_err.hlines(bias[1], e + 0.1, t1, color="purple", lw=2.0, ls="--",
-                     label=f"mean after it settles {bias[1]:+.3g} deg (bias {bias[1] - bias[0]:+.3g} deg)")
+        a_err.hlines(
+            bias[0],
+            max(t0, e - 0.1),
+            e,
+            color="purple",
+            lw=2.0,
+            label=f"mean before the event {bias[0]:+.3g} deg",
+        )
+        a_err.hlines(
+            bias[1],
+            e + 0.1,
+            t1,
+            color="purple",
+            lw=2.0,
+            ls="--",
+            label=f"mean after it settles {bias[1]:+.3g} deg (bias {bias[1] - bias[0]:+.3g} deg)",
+        )
     a_err.set_ylabel("angle error (deg)")
     lim = robust_limits(np.concatenate([comp, unc]))
     if lim:
@@ -791,14 +901,25 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
     first = rate_int[0] if rate_int.size else 0.0
     true0 = true[s][0] if t.size else 0.0
     trace(a_int, t, true[s], color=TRUE_COLOR, lw=1.6, label="true angle")
-    trace(a_int, t, rate_int - first + true0, color=ALT_COLOR, lw=1.0,
-          label=rf"$\int\hat\Omega\,dt$ (from {t0:g} s)")
+    trace(
+        a_int,
+        t,
+        rate_int - first + true0,
+        color=ALT_COLOR,
+        lw=1.0,
+        label=rf"$\int\hat\Omega\,dt$ (from {t0:g} s)",
+    )
     a_int.set_ylabel("angle (deg)")
     a_int.set_title("integrating the estimated rate", fontsize=9)
     ierr = (rate_int - first) - (true[s] - true0)
     mx = d.metrics.get("rate_integration_error_max_deg")
-    trace(a_ierr, t, ierr, color=ALT_COLOR, label=f"error, max |.| = {fmt(mx)} deg"
-          + paper(d.reference.get("rate_integration_error_max_deg")))
+    trace(
+        a_ierr,
+        t,
+        ierr,
+        color=ALT_COLOR,
+        label=f"error, max |.| = {fmt(mx)} deg" + paper(d.reference.get("rate_integration_error_max_deg")),
+    )
     a_ierr.axhline(0, color="k", lw=0.5)
     a_ierr.set_ylabel("angle error (deg)")
     for ax in (a_ang, a_int, a_err, a_ierr):
@@ -808,8 +929,9 @@ def fig_angle(d: RunData, name: str = "fig10_angle", title: str | None = None,
         ax.set_xlim(t0, t1)
     a_err.set_xlabel("time (s)")
     a_ierr.set_xlabel("time (s)")
-    fig.suptitle((title or "Fig. 10 - angle: direct measurement (left) and integrated rate (right)")
-                 + status_suffix(d))
+    fig.suptitle(
+        (title or "Fig. 10 - angle: direct measurement (left) and integrated rate (right)") + status_suffix(d)
+    )
     note(fig, ENVELOPE_NOTE)
     return fig
 
@@ -827,19 +949,39 @@ def run_figures(d: RunData) -> list[tuple[str, Figure]]:
     list of (str, Figure)
         File stem and figure.
     """
-    figs = [("fig06_states", fig_states(d)), ("fig07_parameters", fig_parameters(d)),
-            ("fig08_orbit", fig_orbit(d)), ("fig09_spectrum", fig_spectrum(d)),
-            ("fig10_angle", fig_angle(d))]
+    figs = [
+        ("fig06_states", fig_states(d)),
+        ("fig07_parameters", fig_parameters(d)),
+        ("fig08_orbit", fig_orbit(d)),
+        ("fig09_spectrum", fig_spectrum(d)),
+        ("fig10_angle", fig_angle(d)),
+    ]
     if d.changes:
         what = ", ".join(f"{e:g} s" for e in d.events) or "drift"
         first = min(d.events) if d.events else 0.0
-        figs.append(("fig11_event_parameters", fig_parameters(
-            d, "fig11_event_parameters",
-            f"Fig. 11 - the estimated parameters across the parameter changes ({what}), "
-            "over their nominal values", nominal=True)))
-        figs.append(("fig12_event_angle", fig_angle(
-            d, "fig12_event_angle", f"Fig. 12 - the angle across the parameter changes ({what})",
-            span=(max(0.0, first - 0.2), d.duration))))
+        figs.append(
+            (
+                "fig11_event_parameters",
+                fig_parameters(
+                    d,
+                    "fig11_event_parameters",
+                    f"Fig. 11 - the estimated parameters across the parameter changes ({what}), "
+                    "over their nominal values",
+                    nominal=True,
+                ),
+            )
+        )
+        figs.append(
+            (
+                "fig12_event_angle",
+                fig_angle(
+                    d,
+                    "fig12_event_angle",
+                    f"Fig. 12 - the angle across the parameter changes ({what})",
+                    span=(max(0.0, first - 0.2), d.duration),
+                ),
+            )
+        )
     return figs
 
 
@@ -861,9 +1003,13 @@ def _log_ok(values: Sequence[np.ndarray]) -> bool:
     return v.size > 0 and bool(np.all(v > 0)) and v.max() / v.min() > 30
 
 
-def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]], keys: Sequence[str],
-                           metrics: Sequence[str], title: str,
-                           reference: dict | None = None) -> Figure:
+def fig_sweep_distribution(
+    groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
+    keys: Sequence[str],
+    metrics: Sequence[str],
+    title: str,
+    reference: dict | None = None,
+) -> Figure:
     """Box plots of each metric per grid point, every run drawn as a dot over its box.
 
     Parameters
@@ -896,11 +1042,22 @@ def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
         pos = np.arange(1, len(data) + 1)
         nonempty = [i for i, v in enumerate(data) if v.size]
         if nonempty:
-            ax.boxplot([data[i] for i in nonempty], positions=pos[nonempty], widths=0.6,
-                       showfliers=False, medianprops={"color": ERR_COLOR})
+            ax.boxplot(
+                [data[i] for i in nonempty],
+                positions=pos[nonempty],
+                widths=0.6,
+                showfliers=False,
+                medianprops={"color": ERR_COLOR},
+            )
         for i in nonempty:
-            ax.plot(pos[i] + rng.uniform(-0.18, 0.18, data[i].size), data[i], ".", color=TRUE_COLOR,
-                    ms=3, alpha=0.6)
+            ax.plot(
+                pos[i] + rng.uniform(-0.18, 0.18, data[i].size),
+                data[i],
+                ".",
+                color=TRUE_COLOR,
+                ms=3,
+                alpha=0.6,
+            )
         ref = (reference or {}).get(metric)
         if isinstance(ref, (int, float)):
             ax.axhline(ref, color="k", ls="--", lw=0.9, label=f"paper: {ref:g}")
@@ -911,8 +1068,12 @@ def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
         slot_px = SIZES["sweep_dist"][0] * DPI * 0.93 / cols / max(len(pos), 1)
         longest = max((len(line) for lb in labels for line in lb.split("\n")), default=0)
         long = longest * 4.8 > slot_px
-        ax.set_xticks(pos, labels if len(pos) <= 12 else [lb.replace("\n", " ") for lb in labels],
-                      fontsize=7, rotation=60 if long else 0)
+        ax.set_xticks(
+            pos,
+            labels if len(pos) <= 12 else [lb.replace("\n", " ") for lb in labels],
+            fontsize=7,
+            rotation=60 if long else 0,
+        )
         ax.set_xlim(0.4, len(pos) + 0.6)
         if len(keys) == 1:
             ax.set_xlabel(keys[0], fontsize=8)
@@ -921,13 +1082,17 @@ def fig_sweep_distribution(groups: Sequence[tuple[dict, dict[str, np.ndarray]]],
     for ax in axes[n:]:
         ax.set_visible(False)
     fig.suptitle(title)
-    note(fig, "Boxes: quartiles and median over the runs that finished (status ok); whiskers 1.5 IQR; "
-              "dots: every run.")
+    note(
+        fig,
+        "Boxes: quartiles and median over the runs that finished (status ok); whiskers 1.5 IQR; "
+        "dots: every run.",
+    )
     return fig
 
 
-def fig_sweep_heatmap(keys: tuple[str, str], values: tuple[list, list],
-                      panels: Sequence[tuple[str, np.ndarray]]) -> Figure:
+def fig_sweep_heatmap(
+    keys: tuple[str, str], values: tuple[list, list], panels: Sequence[tuple[str, np.ndarray]]
+) -> Figure:
     """Heatmaps over a two-key grid, each cell annotated with its value.
 
     Parameters
@@ -951,13 +1116,30 @@ def fig_sweep_heatmap(keys: tuple[str, str], values: tuple[list, list],
     for ax, (name, z) in zip(axes, panels):
         z = np.asarray(z, dtype=float)
         masked = np.ma.masked_invalid(z)
-        im = ax.imshow(masked, origin="lower", aspect="auto", cmap="viridis" if "success" not in name else "RdYlGn",
-                       vmin=0.0 if "success" in name else None, vmax=1.0 if "success" in name else None)
+        im = ax.imshow(
+            masked,
+            origin="lower",
+            aspect="auto",
+            cmap="viridis" if "success" not in name else "RdYlGn",
+            vmin=0.0 if "success" in name else None,
+            vmax=1.0 if "success" in name else None,
+        )
         for (i, j), v in np.ndenumerate(z):
-            ax.text(j, i, fmt(v, 3), ha="center", va="center", fontsize=8,
-                    color="w" if "success" not in name else "k")
-        ax.set_xticks(range(len(values[0])), [str(v) for v in values[0]], fontsize=7,
-                      rotation=0 if len(values[0]) <= 8 else 60)
+            ax.text(
+                j,
+                i,
+                fmt(v, 3),
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="w" if "success" not in name else "k",
+            )
+        ax.set_xticks(
+            range(len(values[0])),
+            [str(v) for v in values[0]],
+            fontsize=7,
+            rotation=0 if len(values[0]) <= 8 else 60,
+        )
         ax.set_yticks(range(len(values[1])), [str(v) for v in values[1]], fontsize=7)
         ax.set_xlabel(keys[0])
         ax.set_ylabel(keys[1])
@@ -969,8 +1151,11 @@ def fig_sweep_heatmap(keys: tuple[str, str], values: tuple[list, list],
     return fig
 
 
-def fig_sweep_success(key: str, curves: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
-                      categorical: list[str] | None = None) -> Figure:
+def fig_sweep_success(
+    key: str,
+    curves: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
+    categorical: list[str] | None = None,
+) -> Figure:
     """Success rate against a swept key, one curve per value of the other keys.
 
     Parameters
@@ -994,13 +1179,25 @@ def fig_sweep_success(key: str, curves: Sequence[tuple[str, np.ndarray, np.ndarr
         p, lo, hi = wilson(k, n)
         # Curves side by side, a little apart, so overlapping error bars stay readable.
         dodge = (j - (len(curves) - 1) / 2) * 0.012 * (span or 1.0)
-        ax.errorbar(np.asarray(x, dtype=float) + dodge, p, yerr=[p - lo, hi - p], marker="o",
-                    capsize=3, lw=1.2, label=label)
+        ax.errorbar(
+            np.asarray(x, dtype=float) + dodge,
+            p,
+            yerr=[p - lo, hi - p],
+            marker="o",
+            capsize=3,
+            lw=1.2,
+            label=label,
+        )
     if key == "observer.initial_error" and not categorical:
         for edge in (-0.25, 0.25):
             if xs_all.size and xs_all.min() <= edge <= xs_all.max():
-                ax.axvline(edge, color="k", ls="--", lw=0.9,
-                           label="paper: converges within +-25 %" if edge > 0 else None)
+                ax.axvline(
+                    edge,
+                    color="k",
+                    ls="--",
+                    lw=0.9,
+                    label="paper: converges within +-25 %" if edge > 0 else None,
+                )
     if categorical:
         ax.set_xticks(range(len(categorical)), categorical, fontsize=8)
     ax.set_ylim(-0.03, 1.03)

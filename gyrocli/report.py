@@ -40,54 +40,116 @@ FORMATS = ("html", "png", "both")
 
 # What the run figures read; a run file without one of these cannot be reported.
 RUN_SIGNALS = (
-    "x", "y", "vx", "vy", "omega",
-    "x_hat", "y_hat", "vx_hat", "vy_hat",
-    "omega_hat", "kxx_m_hat", "kyy_m_hat", "kxy_m_hat", "dxx_m_hat", "dyy_m_hat", "dxy_m_hat", "inv_m_hat",
-    "phi", "angle_measured", "angle_true", "angle_rate_integrated",
+    "x",
+    "y",
+    "vx",
+    "vy",
+    "omega",
+    "x_hat",
+    "y_hat",
+    "vx_hat",
+    "vy_hat",
+    "omega_hat",
+    "kxx_m_hat",
+    "kyy_m_hat",
+    "kxy_m_hat",
+    "dxx_m_hat",
+    "dyy_m_hat",
+    "dxy_m_hat",
+    "inv_m_hat",
+    "phi",
+    "angle_measured",
+    "angle_true",
+    "angle_rate_integrated",
 )
 SIGNAL_GROUPS = "states, estimates, parameters, angle"
 
 # The paper's captions (section 5), shown beside our figures.
 PAPER_CAPTIONS = {
     "fig06_states": "Estimation of the proof mass positions and velocities. The estimated values "
-                    "and correct values are almost identical.",
+    "and correct values are almost identical.",
     "fig07_parameters": "Estimation of eight unknown system parameters. The estimated values converge "
-                        "to their correct values within 0.2 s. The estimation of mass and spring "
-                        "stiffness is accurate, while the estimation of angular rates and damping "
-                        "coefficients is noisy.",
+    "to their correct values within 0.2 s. The estimation of mass and spring "
+    "stiffness is accurate, while the estimation of angular rates and damping "
+    "coefficients is noisy.",
     "fig08_orbit": "The compensated proof mass trajectory (0.7 to 0.75 s, half of a rotation cycle; "
-                   "the precession is significantly interfered by the control inputs beta).",
+    "the precession is significantly interfered by the control inputs beta).",
     "fig09_spectrum": "Frequency content of the estimated rotation angle before and after low pass "
-                      "filtering (about 200 Hz): below 200 Hz, two peaks at 2.7 and 3.7 kHz, several "
-                      "around 6.4 kHz.",
+    "filtering (about 200 Hz): below 200 Hz, two peaks at 2.7 and 3.7 kHz, several "
+    "around 6.4 kHz.",
     "fig10_angle": "Angle estimations using the direct angle measurement method and integrating the "
-                   "angular rates (error std 0.23 deg after the lag shift; the integrated rate drifts "
-                   "to 1.5 deg within 1 s).",
+    "angular rates (error std 0.23 deg after the lag shift; the integrated rate drifts "
+    "to 1.5 deg within 1 s).",
     "fig11_event_parameters": "Estimations of eight unknown system parameters when the damping "
-                              "coefficients suddenly change at 0.5 s. The estimated values converge "
-                              "to their correct values.",
+    "coefficients suddenly change at 0.5 s. The estimated values converge "
+    "to their correct values.",
     "fig12_event_angle": "Angle determination using the proposed methods when the damping coefficients "
-                         "suddenly change at 0.5 s.",
+    "suddenly change at 0.5 s.",
 }
 
 # Columns of a sweep summary that are neither overrides nor metrics.
-BOOKKEEPING = {"run", "run_id", "id", "index", "file", "path", "output", "point", "grid_point",
-               "point_id", "steps", "kernel_seconds", "wall_seconds", "lag_s", "diverged_at_s",
-               "error", "message", "converged", "status", "seed", "task_seconds", "resumed"}
+BOOKKEEPING = {
+    "run",
+    "run_id",
+    "id",
+    "index",
+    "file",
+    "path",
+    "output",
+    "point",
+    "grid_point",
+    "point_id",
+    "steps",
+    "kernel_seconds",
+    "wall_seconds",
+    "lag_s",
+    "diverged_at_s",
+    "error",
+    "message",
+    "converged",
+    "status",
+    "seed",
+    "task_seconds",
+    "resumed",
+}
 # Metrics shown per sweep figure, in order; anything else numeric goes to "other".
 SWEEP_FAMILIES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "angle": ("Angle and rate", ("angle_error_std_deg", "rate_integration_error_max_deg",
-                                 "omega_error_std_dps", "convergence_time_s")),
-    "params": ("Relative error of each estimated parameter",
-               tuple(f"param_rel_error.{p}" for p in PARAM_NAMES)),
-    "states": ("State-estimation error", ("state_error_std.x_um", "state_error_std.y_um",
-                                          "state_error_std.vx_um_s", "state_error_std.vy_um_s")),
+    "angle": (
+        "Angle and rate",
+        (
+            "angle_error_std_deg",
+            "rate_integration_error_max_deg",
+            "omega_error_std_dps",
+            "convergence_time_s",
+        ),
+    ),
+    "params": (
+        "Relative error of each estimated parameter",
+        tuple(f"param_rel_error.{p}" for p in PARAM_NAMES),
+    ),
+    "states": (
+        "State-estimation error",
+        (
+            "state_error_std.x_um",
+            "state_error_std.y_um",
+            "state_error_std.vx_um_s",
+            "state_error_std.vy_um_s",
+        ),
+    ),
 }
-AGG_NOTE = ("Metric cells: median [p5, p95] over the runs with status ok. Success rate: runs ok and "
-            "converged over runs that finished (ok or diverged). Every statistic of every metric "
-            "is in aggregates.csv.")
-TABLE_METRICS = ("angle_error_std_deg", "omega_error_std_dps", "rate_integration_error_max_deg",
-                 "convergence_time_s", "param_rel_error.kxx", "param_rel_error.dxx")
+AGG_NOTE = (
+    "Metric cells: median [p5, p95] over the runs with status ok. Success rate: runs ok and "
+    "converged over runs that finished (ok or diverged). Every statistic of every metric "
+    "is in aggregates.csv."
+)
+TABLE_METRICS = (
+    "angle_error_std_deg",
+    "omega_error_std_dps",
+    "rate_integration_error_max_deg",
+    "convergence_time_s",
+    "param_rel_error.kxx",
+    "param_rel_error.dxx",
+)
 
 
 @dataclass
@@ -235,8 +297,10 @@ def check_run_file(path: Path) -> None:
         n = f["time"].shape[0] if "time" in f else 0
     if missing:
         shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
-        raise ScenarioError(f"{path}: run file lacks signal(s) the report needs: {shown} "
-                            f"(store output.signals: {SIGNAL_GROUPS}, and output.traces: true)")
+        raise ScenarioError(
+            f"{path}: run file lacks signal(s) the report needs: {shown} "
+            f"(store output.signals: {SIGNAL_GROUPS}, and output.traces: true)"
+        )
     if n < 2:
         raise ScenarioError(f"{path}: run file holds {n} sample(s); nothing to plot")
 
@@ -281,13 +345,17 @@ def run_data(path: str | Path):
         beta_hz=sc.excitation.x.frequency_hz,
         lpf_order=sc.angle.order,
         lpf_cutoff_hz=sc.angle.cutoff_hz,
-        windows={"angle": tuple(sc.metrics.angle_window), "param": tuple(sc.metrics.param_window),
-                 "state": tuple(sc.metrics.state_window)},
+        windows={
+            "angle": tuple(sc.metrics.angle_window),
+            "param": tuple(sc.metrics.param_window),
+            "state": tuple(sc.metrics.state_window),
+        },
         convergence_tol=sc.metrics.convergence_tol,
         convergence_params=tuple(sc.metrics.convergence_params),
         events=event_times(sc),
-        true_series={name.removeprefix("true_"): np.asarray(run.traces[name], dtype=float)
-                     for name in changing},
+        true_series={
+            name.removeprefix("true_"): np.asarray(run.traces[name], dtype=float) for name in changing
+        },
         drift=bool(getattr(sc.plant, "drift", None)),
     )
     return run, data
@@ -331,21 +399,26 @@ def _ratio(ours, paper) -> str:
 
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     """A GitHub-flavoured Markdown table (``|`` in cells escaped)."""
+
     def esc(s: str) -> str:
         return str(s).replace("|", r"\|").replace("\n", " ")
 
-    lines = ["| " + " | ".join(esc(h) for h in header) + " |",
-             "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|"]
+    lines = [
+        "| " + " | ".join(esc(h) for h in header) + " |",
+        "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|",
+    ]
     lines += ["| " + " | ".join(esc(c) for c in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
 
 
 def html_table(header: Sequence[str] | None, rows: Sequence[Sequence[str]], cls: str = "") -> str:
     """An HTML table, every cell escaped (no header row when ``header`` is None)."""
-    head = "" if header is None else (
-        "<thead><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr></thead>")
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>"
-                   for row in rows)
+    head = (
+        ""
+        if header is None
+        else ("<thead><tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr></thead>")
+    )
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
     return f'<table class="{cls}">{head}<tbody>{body}</tbody></table>'
 
 
@@ -366,16 +439,20 @@ figcaption{font-size:.9em;color:#333;max-width:1400px}.paper{color:#555;font-sty
 
 def html_page(title: str, body: str) -> str:
     """A whole HTML document with inline CSS: nothing is fetched from anywhere."""
-    return (f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
-            f"<title>{html.escape(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
-            f"{body}\n</body>\n</html>\n")
+    return (
+        f'<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        f"<title>{html.escape(title)}</title>\n<style>{CSS}</style>\n</head>\n<body>\n"
+        f"{body}\n</body>\n</html>\n"
+    )
 
 
 def html_figure(name: str, png: bytes, caption_html: str) -> str:
     """A figure with its PNG embedded as a data URI."""
     b64 = base64.b64encode(png).decode("ascii")
-    return (f'<figure id="{name}"><img alt="{html.escape(name)}" src="data:image/png;base64,{b64}">'
-            f"<figcaption>{caption_html}</figcaption></figure>")
+    return (
+        f'<figure id="{name}"><img alt="{html.escape(name)}" src="data:image/png;base64,{b64}">'
+        f"<figcaption>{caption_html}</figcaption></figure>"
+    )
 
 
 def run_facts(d) -> dict[str, list[str]]:
@@ -387,19 +464,29 @@ def run_facts(d) -> dict[str, list[str]]:
     facts: dict[str, list[str]] = {}
     st = m.get("state_error_std", {})
     facts["fig06_states"] = [
-        (f"State-error std over {sw[0]:g}-{sw[1]:g} s: x {fmt(st.get('x_um'))} µm, x' "
-        f"{fmt(st.get('vx_um_s'))} µm/s, y {fmt(st.get('y_um'))} µm, y' {fmt(st.get('vy_um_s'))} µm/s "
-        f"(paper 0.01, 3.45, 0.02, 4.26).")]
+        (
+            f"State-error std over {sw[0]:g}-{sw[1]:g} s: x {fmt(st.get('x_um'))} µm, x' "
+            f"{fmt(st.get('vx_um_s'))} µm/s, y {fmt(st.get('y_um'))} µm, y' {fmt(st.get('vy_um_s'))} µm/s "
+            f"(paper 0.01, 3.45, 0.02, 4.26)."
+        )
+    ]
     pr = m.get("param_rel_error", {})
     conv = m.get("convergence_time_s")
     facts["fig07_parameters"] = [
-        ("Converged (" + ", ".join(d.convergence_params) + f" within {d.convergence_tol:g}) at "
-         f"{fmt(conv)} s (paper 0.2 s)." if conv is not None else
-         "Not converged: " + ", ".join(d.convergence_params) + f" are not all within "
-         f"{d.convergence_tol:g} of the truth through the end of the run (paper: within 0.2 s)."),
-        "RMS relative errors " + f"{d.windows['param'][0]:g}-{d.windows['param'][1]:g} s: " +
-        ", ".join(f"{p} {fmt(pr.get(p))} (paper {fmt(ref.get(f'param_rel_error.{p}'))})" for p in PARAM_NAMES)
-        + f"; rate error std {fmt(m.get('omega_error_std_dps'))} deg/s (paper 226.3)."]
+        (
+            "Converged (" + ", ".join(d.convergence_params) + f" within {d.convergence_tol:g}) at "
+            f"{fmt(conv)} s (paper 0.2 s)."
+            if conv is not None
+            else "Not converged: " + ", ".join(d.convergence_params) + f" are not all within "
+            f"{d.convergence_tol:g} of the truth through the end of the run (paper: within 0.2 s)."
+        ),
+        "RMS relative errors "
+        + f"{d.windows['param'][0]:g}-{d.windows['param'][1]:g} s: "
+        + ", ".join(
+            f"{p} {fmt(pr.get(p))} (paper {fmt(ref.get(f'param_rel_error.{p}'))})" for p in PARAM_NAMES
+        )
+        + f"; rate error std {fmt(m.get('omega_error_std_dps'))} deg/s (paper 226.3).",
+    ]
     facts["fig08_orbit"] = ["True (compensated) x, y, every stored sample."]
     t0, t1, _ = span_in_run(d, d.windows["angle"])
     s = window(d.t, t0, t1)
@@ -413,26 +500,40 @@ def run_facts(d) -> dict[str, list[str]]:
     facts["fig09_spectrum"] = [
         f"Strongest line near each expected group (w0 - beta, w0 + beta, 2 w0 = "
         f"{(d.w0_hz - d.beta_hz) / 1e3:.2f}, {(d.w0_hz + d.beta_hz) / 1e3:.2f}, "
-        f"{2 * d.w0_hz / 1e3:.2f} kHz): " + ", ".join(found) + "."]
+        f"{2 * d.w0_hz / 1e3:.2f} kHz): " + ", ".join(found) + "."
+    ]
     if d.decimate > 1:
         facts["fig09_spectrum"].append(
-            f"phi is stored every {d.decimate} samples: above {d.fs / 2:g} Hz the spectrum is folded.")
+            f"phi is stored every {d.decimate} samples: above {d.fs / 2:g} Hz the spectrum is folded."
+        )
     facts["fig10_angle"] = [
-        (f"Angle error std after the {1e3 * float(m.get('lag_s') or 0):.2f} ms lag shift "
-        f"{fmt(m.get('angle_error_std_deg'))} deg (paper 0.23), without the shift "
-        f"{fmt(m.get('angle_error_std_uncompensated_deg'))} deg; integrated-rate error max "
-        f"{fmt(m.get('rate_integration_error_max_deg'))} deg over {t0:g}-{t1:g} s (paper 1.5).")]
+        (
+            f"Angle error std after the {1e3 * float(m.get('lag_s') or 0):.2f} ms lag shift "
+            f"{fmt(m.get('angle_error_std_deg'))} deg (paper 0.23), without the shift "
+            f"{fmt(m.get('angle_error_std_uncompensated_deg'))} deg; integrated-rate error max "
+            f"{fmt(m.get('rate_integration_error_max_deg'))} deg over {t0:g}-{t1:g} s (paper 1.5)."
+        )
+    ]
     if d.changes:
         ev = ", ".join(f"{e:g} s" for e in d.events) or "none (drift only)"
         changed = ", ".join(sorted(d.true_series)) or "-"
         facts["fig11_event_parameters"] = [
-            (f"Parameter events at {ev}; true values that change: {changed}. Estimates and truth "
-            "are both divided by the nominal (t = 0) true value.")]
+            (
+                f"Parameter events at {ev}; true values that change: {changed}. Estimates and truth "
+                "are both divided by the nominal (t = 0) true value."
+            )
+        ]
         bias = event_bias(d)
-        facts["fig12_event_angle"] = [f"Parameter events at {ev}." + (
-            f" Mean lag-shifted angle error 0.1 s before the first event {bias[0]:+.3g} deg, "
-            f"from 0.1 s after it to the end {bias[1]:+.3g} deg: a bias of {bias[1] - bias[0]:+.3g} deg "
-            "(the paper reports a bias, without a figure)." if bias else "")]
+        facts["fig12_event_angle"] = [
+            f"Parameter events at {ev}."
+            + (
+                f" Mean lag-shifted angle error 0.1 s before the first event {bias[0]:+.3g} deg, "
+                f"from 0.1 s after it to the end {bias[1]:+.3g} deg: a bias of {bias[1] - bias[0]:+.3g} deg "
+                "(the paper reports a bias, without a figure)."
+                if bias
+                else ""
+            )
+        ]
     return facts
 
 
@@ -462,27 +563,42 @@ def report_run(path: str | Path, out_dir: str | Path | None = None, fmt: str = "
     rendered = _emit_figures(run_figures(d), out, fmt, rep.files)
     facts = run_facts(d)
     sc = run.scenario
-    rows = [(k, _cell(v), _cell(r), _ratio(v, r)) for k, v, r in metric_rows(run.metrics, sc.reference.metrics)]
+    rows = [
+        (k, _cell(v), _cell(r), _ratio(v, r)) for k, v, r in metric_rows(run.metrics, sc.reference.metrics)
+    ]
     header = ("metric", "gyrocli", "paper", "gyrocli / paper")
     meta = _run_meta(run)
 
-    md = [f"# gyro report: {sc.name}\n", *(f"- **{k}**: {v}" for k, v in meta), "",
-          f"Paper values: {sc.reference.source or '(none)'}\n", "## Metrics\n", markdown_table(header, rows),
-          "## Figures\n"]
+    md = [
+        f"# gyro report: {sc.name}\n",
+        *(f"- **{k}**: {v}" for k, v in meta),
+        "",
+        f"Paper values: {sc.reference.source or '(none)'}\n",
+        "## Metrics\n",
+        markdown_table(header, rows),
+        "## Figures\n",
+    ]
     for name, _ in rendered:
         link = f"[{name}.png]({name}.png)" if fmt in ("png", "both") else name
         md.append(f"- {link}: " + " ".join(facts.get(name, [])))
     _write(out / "summary.md", "\n".join(md) + "\n", rep.files)
 
     if fmt in ("html", "both"):
-        body = [f"<h1>gyro report: {html.escape(sc.name)}</h1>",
-                f"<p>{html.escape(sc.description)}</p>" if sc.description else "",
-                html_table(None, meta, "meta"), "<h2>Metrics</h2>",
-                f"<p>Paper values: {html.escape(sc.reference.source or '(none)')}</p>",
-                html_table(header, rows), "<h2>Figures</h2>"]
+        body = [
+            f"<h1>gyro report: {html.escape(sc.name)}</h1>",
+            f"<p>{html.escape(sc.description)}</p>" if sc.description else "",
+            html_table(None, meta, "meta"),
+            "<h2>Metrics</h2>",
+            f"<p>Paper values: {html.escape(sc.reference.source or '(none)')}</p>",
+            html_table(header, rows),
+            "<h2>Figures</h2>",
+        ]
         for name, png in rendered:
-            cap = (f"<b>{html.escape(name)}</b>. " + html.escape(" ".join(facts.get(name, [])))
-                   + f'<br><span class="paper">Paper: {html.escape(PAPER_CAPTIONS.get(name, ""))}</span>')
+            cap = (
+                f"<b>{html.escape(name)}</b>. "
+                + html.escape(" ".join(facts.get(name, [])))
+                + f'<br><span class="paper">Paper: {html.escape(PAPER_CAPTIONS.get(name, ""))}</span>'
+            )
             body.append(html_figure(name, png, cap))
         _write(out / "report.html", html_page(f"gyro report: {sc.name}", "\n".join(body)), rep.files)
     rep.seconds = time.perf_counter() - wall0
@@ -493,12 +609,20 @@ def _run_meta(run) -> list[tuple[str, str]]:
     a = run.attrs
     sc = run.scenario
     dec = sc.output.decimate
-    return [("file", str(run.path)), ("status", run.status), ("seed", str(run.seed)),
-            ("created", str(a.get("created", ""))), ("gyrocli", str(a.get("gyrocli_version", ""))),
-            ("scenario sha256", str(a.get("scenario_sha256", ""))[:16]),
-            ("samples", f"{run.time.size:,} at {sc.simulation.sample_rate / dec:g} Hz"
-                        + (f" (every {dec}th simulated sample)" if dec > 1 else "")),
-            ("events", ", ".join(f"{e:g} s" for e in event_times(sc)) or "none")]
+    return [
+        ("file", str(run.path)),
+        ("status", run.status),
+        ("seed", str(run.seed)),
+        ("created", str(a.get("created", ""))),
+        ("gyrocli", str(a.get("gyrocli_version", ""))),
+        ("scenario sha256", str(a.get("scenario_sha256", ""))[:16]),
+        (
+            "samples",
+            f"{run.time.size:,} at {sc.simulation.sample_rate / dec:g} Hz"
+            + (f" (every {dec}th simulated sample)" if dec > 1 else ""),
+        ),
+        ("events", ", ".join(f"{e:g} s" for e in event_times(sc)) or "none"),
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -593,8 +717,10 @@ def find_summary(folder: Path) -> Path:
         if "status" in head and "seed" in head:
             found.append(p)
     if not found:
-        raise ScenarioError(f"{folder}: no sweep summary CSV (summary.csv with seed and status columns); "
-                            "is it a gyro sweep folder?")
+        raise ScenarioError(
+            f"{folder}: no sweep summary CSV (summary.csv with seed and status columns); "
+            "is it a gyro sweep folder?"
+        )
     return found[0]
 
 
@@ -637,8 +763,11 @@ def read_summary(path: str | Path) -> SweepTable:
         by_point: dict[str, set[tuple[str, ...]]] = {}
         for r in rows:
             by_point.setdefault(r.get("point", ""), set()).add(tuple(r.get(c, "") for c in varying))
-        keys = [c for j, c in enumerate(varying)
-                if all(len({tup[j] for tup in tups}) == 1 for tups in by_point.values())]
+        keys = [
+            c
+            for j, c in enumerate(varying)
+            if all(len({tup[j] for tup in tups}) == 1 for tups in by_point.values())
+        ]
     else:
         n = len(rows)
         repeating = [c for c in varying if len({r.get(c, "") for r in rows}) < n]
@@ -738,12 +867,17 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
         present = [m for m in names if m in cols]
         used.update(present)
         if present:
-            figs.append((f"sweep_dist_{fam}", fig_sweep_distribution(groups, table.keys, present, title,
-                                                                     reference)))
+            figs.append(
+                (f"sweep_dist_{fam}", fig_sweep_distribution(groups, table.keys, present, title, reference))
+            )
     other = [m for m in table.metrics if m not in used][:8]
     if other:
-        figs.append(("sweep_dist_other", fig_sweep_distribution(groups, table.keys, other, "Other metrics",
-                                                                reference)))
+        figs.append(
+            (
+                "sweep_dist_other",
+                fig_sweep_distribution(groups, table.keys, other, "Other metrics", reference),
+            )
+        )
 
     succ, done = table.success(), table.finished()
     if len(table.keys) == 2:
@@ -752,8 +886,11 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
         v1 = sorted({p[k1] for p in points}, key=_sort_key)
         panels = []
         rate = np.full((len(v1), len(v0)), np.nan)
-        stats = {m: np.full((len(v1), len(v0)), np.nan) for m in ("angle_error_std_deg", "omega_error_std_dps",
-                                                                   "convergence_time_s") if m in cols}
+        stats = {
+            m: np.full((len(v1), len(v0)), np.nan)
+            for m in ("angle_error_std_deg", "omega_error_std_dps", "convergence_time_s")
+            if m in cols
+        }
         for i, b in enumerate(v1):
             for j, a in enumerate(v0):
                 sel = table.members({k0: a, k1: b})
@@ -776,8 +913,10 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
         xs = [parse_number(v) if numeric else float(i) for i, v in enumerate(values)]
         others = [k for k in table.keys if k != key]
         if len(others) == 1 and len({p[others[0]] for p in points}) <= 6:
-            curve_sets = [(f"{others[0]} = {o}", {others[0]: o})
-                          for o in sorted({p[others[0]] for p in points}, key=_sort_key)]
+            curve_sets = [
+                (f"{others[0]} = {o}", {others[0]: o})
+                for o in sorted({p[others[0]] for p in points}, key=_sort_key)
+            ]
         else:
             curve_sets = [("all runs" if not others else "other keys pooled", {})]
         curves = []
@@ -788,8 +927,9 @@ def sweep_figures(table: SweepTable, reference: dict) -> list[tuple[str, Any]]:
                 k_s.append(int(succ[sel].sum()))
                 n_s.append(int((sel & done).sum()))
             curves.append((label, np.array(xs), np.array(k_s), np.array(n_s)))
-        figs.append((f"sweep_success_{_safe(key)}",
-                     fig_sweep_success(key, curves, None if numeric else list(values))))
+        figs.append(
+            (f"sweep_success_{_safe(key)}", fig_sweep_success(key, curves, None if numeric else list(values)))
+        )
     return figs
 
 
@@ -831,32 +971,64 @@ def report_sweep(folder: str | Path, out_dir: str | Path | None = None, fmt: str
     header = [*table.keys, "runs", "ok", "success rate", *shown]
     rows = []
     for row in agg:
-        rows.append([*(row[k] for k in table.keys), str(row["runs"]), str(row["ok"]),
-                     ffmt(row["success_rate"], 3),
-                     *(f"{ffmt(row[f'{m}.median'])} [{ffmt(row[f'{m}.p5'])}, {ffmt(row[f'{m}.p95'])}]"
-                       for m in shown)])
+        rows.append(
+            [
+                *(row[k] for k in table.keys),
+                str(row["runs"]),
+                str(row["ok"]),
+                ffmt(row["success_rate"], 3),
+                *(
+                    f"{ffmt(row[f'{m}.median'])} [{ffmt(row[f'{m}.p5'])}, {ffmt(row[f'{m}.p95'])}]"
+                    for m in shown
+                ),
+            ]
+        )
     if reference and any(m in reference for m in shown):
         lead = ["paper (one run)"] + [""] * (len(table.keys) + 2)
         rows.append(lead + [ffmt(reference.get(m)) if m in reference else "" for m in shown])
     ok = table.ok()
-    status = {s: int(n) for s, n in zip(*np.unique([r.get("status", "") for r in table.rows],
-                                                    return_counts=True))}
-    meta = [("folder", str(folder)), ("summary", csv_path.name), ("runs", str(len(table.rows))),
-            ("status", ", ".join(f"{k}: {v}" for k, v in status.items())),
-            ("grid keys", ", ".join(table.keys) or "none (one point)"),
-            ("grid points", str(len(agg))), ("success", (f"status ok and converged; {int(table.success().sum())} "
-                                                       f"of {len(table.rows)} ({int(ok.sum())} ok)"))]
-    md = [f"# gyro report: sweep {folder.name}\n", *(f"- **{k}**: {v}" for k, v in meta), "",
-          "## Aggregates per grid point\n", AGG_NOTE + "\n", markdown_table(header, rows),
-          "## Figures\n", *(f"- [{n}.png]({n}.png)" if fmt in ("png", "both") else f"- {n}" for n, _ in rendered)]
+    status = {
+        s: int(n) for s, n in zip(*np.unique([r.get("status", "") for r in table.rows], return_counts=True))
+    }
+    meta = [
+        ("folder", str(folder)),
+        ("summary", csv_path.name),
+        ("runs", str(len(table.rows))),
+        ("status", ", ".join(f"{k}: {v}" for k, v in status.items())),
+        ("grid keys", ", ".join(table.keys) or "none (one point)"),
+        ("grid points", str(len(agg))),
+        (
+            "success",
+            (
+                f"status ok and converged; {int(table.success().sum())} "
+                f"of {len(table.rows)} ({int(ok.sum())} ok)"
+            ),
+        ),
+    ]
+    md = [
+        f"# gyro report: sweep {folder.name}\n",
+        *(f"- **{k}**: {v}" for k, v in meta),
+        "",
+        "## Aggregates per grid point\n",
+        AGG_NOTE + "\n",
+        markdown_table(header, rows),
+        "## Figures\n",
+        *(f"- [{n}.png]({n}.png)" if fmt in ("png", "both") else f"- {n}" for n, _ in rendered),
+    ]
     _write(out / "summary.md", "\n".join(md) + "\n", rep.files)
     if fmt in ("html", "both"):
-        body = [f"<h1>gyro report: sweep {html.escape(folder.name)}</h1>", html_table(None, meta, "meta"),
-                "<h2>Aggregates per grid point</h2>", f"<p>{html.escape(AGG_NOTE)}</p>",
-                f'<div class="scroll">{html_table(header, rows)}</div>',
-                "<h2>Figures</h2>"]
+        body = [
+            f"<h1>gyro report: sweep {html.escape(folder.name)}</h1>",
+            html_table(None, meta, "meta"),
+            "<h2>Aggregates per grid point</h2>",
+            f"<p>{html.escape(AGG_NOTE)}</p>",
+            f'<div class="scroll">{html_table(header, rows)}</div>',
+            "<h2>Figures</h2>",
+        ]
         body += [html_figure(n, png, f"<b>{html.escape(n)}</b>") for n, png in rendered]
-        _write(out / "report.html", html_page(f"gyro report: sweep {folder.name}", "\n".join(body)), rep.files)
+        _write(
+            out / "report.html", html_page(f"gyro report: sweep {folder.name}", "\n".join(body)), rep.files
+        )
     rep.seconds = time.perf_counter() - wall0
     return rep
 

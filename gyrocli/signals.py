@@ -11,8 +11,16 @@ import functools
 
 import numpy as np
 
-from .config import (RateChirp, RateConstant, RatePaper, RateSine, RateStep, RateTable, Scenario,
-                     ScenarioError)
+from .config import (
+    RateChirp,
+    RateConstant,
+    RatePaper,
+    RateSine,
+    RateStep,
+    RateTable,
+    Scenario,
+    ScenarioError,
+)
 
 
 def half_step_times(scenario: Scenario, k0: int, n: int) -> np.ndarray:
@@ -73,8 +81,11 @@ def excitation(scenario: Scenario, t: np.ndarray) -> tuple[np.ndarray, np.ndarra
     x, y = scenario.excitation.x, scenario.excitation.y
     bx = _tone(x.amplitude_n, x.frequency_hz, x.phase_deg, t)
     # The paper drives both axes with the same tone: compute it once.
-    by = bx if (x.amplitude_n, x.frequency_hz, x.phase_deg) == (y.amplitude_n, y.frequency_hz, y.phase_deg) \
+    by = (
+        bx
+        if (x.amplitude_n, x.frequency_hz, x.phase_deg) == (y.amplitude_n, y.frequency_hz, y.phase_deg)
         else _tone(y.amplitude_n, y.frequency_hz, y.phase_deg, t)
+    )
     return bx, by
 
 

@@ -14,8 +14,16 @@ import numpy as np
 
 from . import _core
 from . import _layout as L
-from .angle import (CausalFilter, Unwrapper, bandpass, dc_group_delay, group_delay_at, lowpass,
-                    orbit_angle, zero_phase)
+from .angle import (
+    CausalFilter,
+    Unwrapper,
+    bandpass,
+    dc_group_delay,
+    group_delay_at,
+    lowpass,
+    orbit_angle,
+    zero_phase,
+)
 from .config import PARAMETERS, Scenario, plant_at
 from .metrics import PARAM_NAMES, WindowStats, finite_or_none
 from .signals import draw_noise, exogenous, noise_stream
@@ -33,8 +41,9 @@ class SimulationDiverged(RuntimeError):
 def true_theta(scenario: Scenario) -> np.ndarray:
     """True values of the estimated vector [Omega, k/m ..., 1/m] (Omega left at 0)."""
     p = scenario.plant
-    return np.array([0.0, p.kxx / p.m, p.kyy / p.m, p.kxy / p.m, p.dxx / p.m, p.dyy / p.m,
-                     p.dxy / p.m, 1.0 / p.m])
+    return np.array(
+        [0.0, p.kxx / p.m, p.kyy / p.m, p.kxy / p.m, p.dxx / p.m, p.dyy / p.m, p.dxy / p.m, 1.0 / p.m]
+    )
 
 
 def initial_theta(scenario: Scenario) -> np.ndarray:
@@ -71,9 +80,9 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     scale = np.abs(th0)
     scale[0] = ob.omega_scale
     scale[scale == 0] = 1.0  # a parameter estimated as exactly 0 (kxy = 0) still needs a scale
-    p[L.P_S:L.P_S + 8] = scale
-    p[L.P_MASK:L.P_MASK + 8] = [1.0 if name in ob.adapt else 0.0 for name in L.THETA_NAMES]
-    p[L.P_Q:L.P_Q + 8] = [ob.process_noise.get(name, 0.0) for name in L.THETA_NAMES]
+    p[L.P_S : L.P_S + 8] = scale
+    p[L.P_MASK : L.P_MASK + 8] = [1.0 if name in ob.adapt else 0.0 for name in L.THETA_NAMES]
+    p[L.P_Q : L.P_Q + 8] = [ob.process_noise.get(name, 0.0) for name in L.THETA_NAMES]
     if ob.update == "paper" and not position:
         # With the paper's direction psi*e, d(Gamma^-1)/dt = Z^T diag(l31, l42) Z keeps the
         # Lyapunov function decreasing (docs/kernel.md).
@@ -169,8 +178,11 @@ class _Accumulators:
         return [self.angle] + ([self.before, self.after] if self.event_time is not None else [])
 
 
-def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
-        seed: int | np.random.SeedSequence | None = None) -> RunResult:
+def run(
+    scenario: Scenario,
+    progress: Callable[[float], None] | None = None,
+    seed: int | np.random.SeedSequence | None = None,
+) -> RunResult:
     """Simulate a scenario end to end and compute its metrics.
 
     Parameters
@@ -271,7 +283,7 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
             first = max(0, delay - truth_tail.size)
             if done > first:  # a run may stop (diverge) before the first lag has passed
                 lo = first + truth_tail.size - delay
-                lagged = np.degrees(measured[first:] - shifted[lo: lo + done - first])
+                lagged = np.degrees(measured[first:] - shifted[lo : lo + done - first])
                 for stats in acc.lagged():
                     stats.add(k0 + first - delay, lagged)
             truth_tail = shifted[-delay:]
@@ -347,8 +359,9 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
         "rate_integration_error_max_deg": finite_or_none(acc.rate_int.max_abs_about_first),
         "omega_error_std_dps": finite_or_none(acc.omega.std),
         "param_rel_error": {k: finite_or_none(acc.params[k].rms) for k in PARAM_NAMES},
-        "state_error_std": {name: finite_or_none(s.std)
-                            for name, s in zip(("x_um", "y_um", "vx_um_s", "vy_um_s"), acc.states)},
+        "state_error_std": {
+            name: finite_or_none(s.std) for name, s in zip(("x_um", "y_um", "vx_um_s", "vy_um_s"), acc.states)
+        },
         "converged": bool(converged),
         "convergence_time_s": finite_or_none(conv_time) if converged else None,
         "lag_s": lag,
@@ -359,8 +372,9 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     }
     if acc.event_time is not None:
         # The lag-compensated error's mean 0-0.1 s after the event minus its mean before it.
-        metrics["event_angle_bias_deg"] = finite_or_none(acc.after.mean - acc.before.mean
-                                                         if acc.after.n and acc.before.n else math.nan)
+        metrics["event_angle_bias_deg"] = finite_or_none(
+            acc.after.mean - acc.before.mean if acc.after.n and acc.before.n else math.nan
+        )
     extras = {}
     if allan is not None:
         extras["allan"] = allan.deviations()
@@ -370,8 +384,17 @@ def run(scenario: Scenario, progress: Callable[[float], None] | None = None,
     # The angle offset (the initial inclination) is arbitrary: the stored measured angle is
     # shifted so that its mean error over the window is zero, as the metrics assume.
     traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0) if dec else {}
-    result = RunResult(sc, status, int(steps), metrics,
-                       traces.pop("time", np.zeros(0)), traces, state.copy(), gamma.copy(), extras)
+    result = RunResult(
+        sc,
+        status,
+        int(steps),
+        metrics,
+        traces.pop("time", np.zeros(0)),
+        traces,
+        state.copy(),
+        gamma.copy(),
+        extras,
+    )
     result.metrics["wall_seconds"] = time.perf_counter() - wall0
     return result
 
@@ -389,8 +412,11 @@ def _attribution(sc: Scenario, seed, total: float | None) -> dict:
     part = None
     if total is not None and ideal is not None:
         part = math.sqrt(max(total * total - ideal * ideal, 0.0))
-    return {"ideal_compensation_angle_error_std_deg": ideal, "parameter_part_deg": part,
-            "state_part_deg": ideal}
+    return {
+        "ideal_compensation_angle_error_std_deg": ideal,
+        "parameter_part_deg": part,
+        "state_part_deg": ideal,
+    }
 
 
 def _allan_summary(curves: dict) -> dict:
@@ -450,8 +476,12 @@ class _AllanSeries:
             if data.size < 8:
                 continue
             taus, dev, err, count = allantools.oadev(data, rate=self.rate_hz, data_type=kind, taus="octave")
-            out[name] = {"tau_s": taus.tolist(), "adev": dev.tolist(), "err": err.tolist(),
-                         "n": [int(c) for c in count]}
+            out[name] = {
+                "tau_s": taus.tolist(),
+                "adev": dev.tolist(),
+                "err": err.tolist(),
+                "n": [int(c) for c in count],
+            }
         return out
 
 

@@ -20,7 +20,7 @@ import json
 import os
 import platform
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import h5py
@@ -66,8 +66,14 @@ def library_versions() -> dict[str, str]:
     import pydantic
     import scipy
 
-    return {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__,
-            "h5py": h5py.__version__, "hdf5": h5py.version.hdf5_version, "pydantic": pydantic.__version__}
+    return {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "h5py": h5py.__version__,
+        "hdf5": h5py.version.hdf5_version,
+        "pydantic": pydantic.__version__,
+    }
 
 
 def _attr(value):
@@ -93,7 +99,7 @@ def write_run(path: str | Path, result, seed: int | None = None) -> Path:
             f.attrs["scenario_yaml"] = text
             f.attrs["scenario_sha256"] = hashlib.sha256(text.encode()).hexdigest()
             f.attrs["seed"] = sc.seed if seed is None else seed
-            f.attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+            f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
             f.attrs["library_versions"] = json.dumps(library_versions())
             f.attrs["status"] = result.status
             f.attrs["complete"] = 0
@@ -105,8 +111,9 @@ def write_run(path: str | Path, result, seed: int | None = None) -> Path:
             for name, (group, column, units, long_name) in SIGNALS.items():
                 if group not in wanted or column not in result.traces:
                     continue
-                ds = f.create_dataset(name, data=result.traces[column], compression=comp,
-                                      shuffle=comp is not None)
+                ds = f.create_dataset(
+                    name, data=result.traces[column], compression=comp, shuffle=comp is not None
+                )
                 ds.attrs["units"] = units
                 ds.attrs["long_name"] = long_name
                 ds.dims[0].attach_scale(tds)
@@ -199,6 +206,14 @@ def read_run(path: str | Path, signals: tuple[str, ...] | None = None) -> RunFil
                 raise ScenarioError(f"{path}: run file has no signal {missing[0]!r} (output.signals?)")
             names = list(signals)
         traces = {n: f[n][()] for n in names}
-        return RunFile(path, scenario, str(f.attrs["status"]), int(f.attrs["seed"]),
-                       json.loads(f.attrs["metrics_json"]), f["time"][()], traces,
-                       {k: f.attrs[k] for k in f.attrs}, extras)
+        return RunFile(
+            path,
+            scenario,
+            str(f.attrs["status"]),
+            int(f.attrs["seed"]),
+            json.loads(f.attrs["metrics_json"]),
+            f["time"][()],
+            traces,
+            {k: f.attrs[k] for k in f.attrs},
+            extras,
+        )

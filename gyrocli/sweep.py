@@ -94,8 +94,7 @@ class NormalDraw(_Strict):
 
     dist: Literal["normal"]
     std: Annotated[float, Field(ge=0)] | None = Field(None, description="absolute std")
-    rel_std: Annotated[float, Field(ge=0)] | None = Field(
-        None, description="std relative to the center")
+    rel_std: Annotated[float, Field(ge=0)] | None = Field(None, description="std relative to the center")
     mean: float | None = Field(None, description="center; default the scenario's value")
 
     @model_validator(mode="after")
@@ -130,7 +129,8 @@ class UniformDraw(_Strict):
     low: float | None = Field(None, description="lower bound")
     high: float | None = Field(None, description="upper bound")
     rel_range: Annotated[float, Field(ge=0)] | None = Field(
-        None, description="half-width relative to the scenario's value")
+        None, description="half-width relative to the scenario's value"
+    )
 
     @model_validator(mode="after")
     def _one_range(self) -> UniformDraw:
@@ -170,13 +170,14 @@ class SweepSpec(_Strict):
     name: str | None = Field(None, description="a short name; default the file's stem")
     description: str = Field("", description="free text")
     base: str = Field(description="the base scenario, relative to the sweep file")
-    set_: dict[str, Any] = Field(default_factory=dict, alias="set",
-                                 description="fixed dotted-key overrides")
+    set_: dict[str, Any] = Field(default_factory=dict, alias="set", description="fixed dotted-key overrides")
     grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = Field(
-        default_factory=dict, description="values of each dotted key; the cartesian product")
+        default_factory=dict, description="values of each dotted key; the cartesian product"
+    )
     seeds: Any = Field(None, description="a count, a list of seeds, or none: the base's seed")
     seed: Annotated[int, Field(ge=0)] | None = Field(
-        None, description="root seed of a count of seeds (default 0)")
+        None, description="root seed of a count of seeds (default 0)"
+    )
     random: dict[str, Draw] = Field(default_factory=dict, description="draws per run")
 
     @field_validator("seeds")
@@ -191,8 +192,7 @@ class SweepSpec(_Strict):
                 raise ValueError(f"a count must be at least 1, got {value}")
             return value
         if isinstance(value, list) and value:
-            if not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEED
-                       for s in value):
+            if not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEED for s in value):
                 raise ValueError("every seed of a list must be an integer in [0, 2**63)")
             dup = next((s for s in value if value.count(s) > 1), None)
             if dup is not None:
@@ -207,8 +207,9 @@ class SweepSpec(_Strict):
                 if not _DOTTED.match(key):
                     raise ValueError(f"{section}.{key}: not a dotted key (block.field)")
                 if key == "seed":
-                    raise ValueError(f"{section}.seed: each run's seed comes from the sweep's "
-                                     "seeds (and seed)")
+                    raise ValueError(
+                        f"{section}.seed: each run's seed comes from the sweep's seeds (and seed)"
+                    )
         both = next((k for k in self.grid if k in self.set_), None)
         if both is not None:
             raise ValueError(f"grid.{both}: also under set; give it in one place")
@@ -439,17 +440,27 @@ def load_sweep(path: str | Path) -> Sweep:
             if value is _MISSING:
                 raise ScenarioError(f"{path}: random.{key}: not a key of the scenario")
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ScenarioError(f"{path}: random.{key}: the scenario's value "
-                                    f"{_text(value)} is not a number")
+                raise ScenarioError(
+                    f"{path}: random.{key}: the scenario's value {_text(value)} is not a number"
+                )
         for js, seed in enumerate(seeds):
-            draws = {key: d.value(float(_get(nominal, key)), draw_stream(seed, key))
-                     for key, d in spec.random.items()}
+            draws = {
+                key: d.value(float(_get(nominal, key)), draw_stream(seed, key))
+                for key, d in spec.random.items()
+            }
             source = f"{path}: seed {seed}, {_label({**point, **draws})}" if draws else where
             sc = _resolve(apply_overrides(raw_pt, {**draws, "seed": seed}), base_dir, source)
-            runs.append(RunSpec(
-                index=len(runs), point=ip, seed_index=js, seed=seed,
-                overrides={**point, **draws}, scenario=sc.model_dump(mode="json"),
-                file=f"{RUNS_DIR}/p{ip:0{wp}d}-s{js:0{ws}d}.h5"))
+            runs.append(
+                RunSpec(
+                    index=len(runs),
+                    point=ip,
+                    seed_index=js,
+                    seed=seed,
+                    overrides={**point, **draws},
+                    scenario=sc.model_dump(mode="json"),
+                    file=f"{RUNS_DIR}/p{ip:0{wp}d}-s{js:0{ws}d}.h5",
+                )
+            )
     return Sweep(path, spec, base, spec.name or path.stem, points, seeds, runs)
 
 
@@ -521,8 +532,9 @@ def _process_pool(tasks: list[dict], workers: int) -> Iterator[dict]:
     else:
         ctx = multiprocessing.get_context("spawn")
     with _environ(SINGLE_THREADED):  # inherited by the server or the processes started here
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=ctx,
-                                   initializer=_ignore_sigint)
+        pool = ProcessPoolExecutor(
+            max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_ignore_sigint
+        )
         try:
             futures = {pool.submit(execute, task): task["index"] for task in tasks}
         except BaseException:
@@ -554,26 +566,33 @@ def _dask(tasks: list[dict], scheduler: Any, workers: int) -> Iterator[dict]:
     try:
         from distributed import Client, LocalCluster, as_completed
     except ImportError:
-        raise ScenarioError("--scheduler: needs dask.distributed "
-                            "(pip install 'gyrocli[sweep]')") from None
+        raise ScenarioError("--scheduler: needs dask.distributed (pip install 'gyrocli[sweep]')") from None
     with ExitStack() as stack:
         if not isinstance(scheduler, str):
             client = scheduler  # the caller's Client: used, not closed
         elif scheduler == "local":
-            cluster = stack.enter_context(LocalCluster(
-                n_workers=min(workers, len(tasks)), threads_per_worker=1, processes=True,
-                dashboard_address=None))
+            cluster = stack.enter_context(
+                LocalCluster(
+                    n_workers=min(workers, len(tasks)),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                )
+            )
             client = stack.enter_context(Client(cluster))
         else:
             try:
                 client = stack.enter_context(Client(scheduler, timeout="10s"))
             except (OSError, ValueError, TypeError) as exc:
-                raise ScenarioError(f"--scheduler: cannot connect to {scheduler} "
-                                    f"({type(exc).__name__}: {exc})") from None
+                raise ScenarioError(
+                    f"--scheduler: cannot connect to {scheduler} ({type(exc).__name__}: {exc})"
+                ) from None
         token = uuid.uuid4().hex[:12]
         # Explicit, unique keys: identical tasks must never be merged as one pure result.
-        futures = [client.submit(execute, task, key=f"gyrocli-run-{token}-{task['index']}",
-                                 pure=False) for task in tasks]
+        futures = [
+            client.submit(execute, task, key=f"gyrocli-run-{token}-{task['index']}", pure=False)
+            for task in tasks
+        ]
         index = {fut.key: task["index"] for fut, task in zip(futures, tasks)}
         try:
             for fut in as_completed(futures):
@@ -589,8 +608,13 @@ def _dask(tasks: list[dict], scheduler: Any, workers: int) -> Iterator[dict]:
 
 
 def _lost(index: int, exc: BaseException) -> dict:
-    return {"index": index, "status": "error", "metrics": None,
-            "error": f"{type(exc).__name__}: {exc}", "task_seconds": math.nan}
+    return {
+        "index": index,
+        "status": "error",
+        "metrics": None,
+        "error": f"{type(exc).__name__}: {exc}",
+        "task_seconds": math.nan,
+    }
 
 
 # --------------------------------------------------------------------------------------
@@ -647,9 +671,14 @@ def executor_name(scheduler: Any) -> str:
     return "processes"
 
 
-def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
-              scheduler: Any = None, resume: bool = False,
-              on_result: Callable[[dict, int, int], None] | None = None) -> SweepResult:
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    workers: int | None = None,
+    scheduler: Any = None,
+    resume: bool = False,
+    on_result: Callable[[dict, int, int], None] | None = None,
+) -> SweepResult:
     """Run every run of a sweep that is not done yet and write the summary and aggregates.
 
     Parameters
@@ -719,8 +748,7 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     try:
         for res in results:
             rs = sweep.runs[res["index"]]
-            rec = _record(rs, out, res["status"], res["metrics"], res["error"],
-                          res["task_seconds"])
+            rec = _record(rs, out, res["status"], res["metrics"], res["error"], res["task_seconds"])
             records[rs.index] = rec
             done += 1
             if on_result is not None:
@@ -742,9 +770,16 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     succeeded = sum(_success(r) for r in final)
     executed = len(todo)
     summary = {
-        "name": sweep.name, "sweep": str(sweep.path), "base": str(sweep.base), "out": str(out),
-        "set": sweep.spec.set_, "runs": total, "ok": counts["ok"],
-        "diverged": counts["diverged"], "errors": counts["error"], "resumed": total - executed,
+        "name": sweep.name,
+        "sweep": str(sweep.path),
+        "base": str(sweep.base),
+        "out": str(out),
+        "set": sweep.spec.set_,
+        "runs": total,
+        "ok": counts["ok"],
+        "diverged": counts["diverged"],
+        "errors": counts["error"],
+        "resumed": total - executed,
         "success_rate": succeeded / finished if finished else None,
         "executor": executor_name(scheduler),
         "workers": workers if scheduler in (None, "local") else None,
@@ -755,13 +790,29 @@ def run_sweep(sweep: Sweep, out: str | Path, workers: int | None = None,
     return SweepResult(final, points, summary)
 
 
-def _record(rs: RunSpec, out: Path, status: str, metrics: dict | None, error: str | None,
-            task_seconds: float, resumed: bool = False) -> dict:
+def _record(
+    rs: RunSpec,
+    out: Path,
+    status: str,
+    metrics: dict | None,
+    error: str | None,
+    task_seconds: float,
+    resumed: bool = False,
+) -> dict:
     if metrics is not None:
         metrics = {**metrics, "output": str(out / rs.file)}  # as `gyro run --json`
-    return {"run": rs.index, "point": rs.point, "seed": rs.seed, "overrides": rs.overrides,
-            "status": status, "metrics": metrics, "file": rs.file, "error": error,
-            "task_seconds": task_seconds, "resumed": resumed}
+    return {
+        "run": rs.index,
+        "point": rs.point,
+        "seed": rs.seed,
+        "overrides": rs.overrides,
+        "status": status,
+        "metrics": metrics,
+        "file": rs.file,
+        "error": error,
+        "task_seconds": task_seconds,
+        "resumed": resumed,
+    }
 
 
 def _success(rec: dict) -> bool:
@@ -780,13 +831,18 @@ def manifest(sweep: Sweep) -> dict:
     dict
     """
     return {
-        "name": sweep.name, "sweep": str(sweep.path.resolve()), "base": str(sweep.base.resolve()),
+        "name": sweep.name,
+        "sweep": str(sweep.path.resolve()),
+        "base": str(sweep.base.resolve()),
         "gyrocli_version": __version__,
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "spec": sweep.spec.model_dump(mode="json", by_alias=True, exclude_none=True),
-        "seeds": sweep.seeds, "points": sweep.points,
-        "runs": [{"run": r.index, "point": r.point, "seed": r.seed, "overrides": r.overrides,
-                  "file": r.file} for r in sweep.runs],
+        "seeds": sweep.seeds,
+        "points": sweep.points,
+        "runs": [
+            {"run": r.index, "point": r.point, "seed": r.seed, "overrides": r.overrides, "file": r.file}
+            for r in sweep.runs
+        ],
     }
 
 
@@ -814,10 +870,14 @@ def metric_stats(values: list[float]) -> dict[str, float | int | None]:
     x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
     if not x.size:
         return {"median": None, "mean": None, "std": None, "p5": None, "p95": None, "n": 0}
-    return {"median": float(np.median(x)), "mean": float(np.mean(x)),
-            "std": float(np.std(x, ddof=1)) if x.size > 1 else None,
-            "p5": float(np.percentile(x, 5)), "p95": float(np.percentile(x, 95)),
-            "n": int(x.size)}
+    return {
+        "median": float(np.median(x)),
+        "mean": float(np.mean(x)),
+        "std": float(np.std(x, ddof=1)) if x.size > 1 else None,
+        "p5": float(np.percentile(x, 5)),
+        "p95": float(np.percentile(x, 95)),
+        "n": int(x.size),
+    }
 
 
 def aggregate(sweep: Sweep, records: list[dict]) -> list[dict]:
@@ -850,12 +910,19 @@ def aggregate(sweep: Sweep, records: list[dict]) -> list[dict]:
         n_err = sum(r["status"] == "error" for r in recs)
         finished = len(ok) + n_div
         success = sum(_success(r) for r in recs)
-        out.append({
-            "point": ip, "overrides": point, "runs": len(recs), "ok": len(ok), "diverged": n_div,
-            "errors": n_err, "converged": success,
-            "success_rate": success / finished if finished else None,
-            "metrics": {k: metric_stats([m.get(k) for m in ok]) for k in names},
-        })
+        out.append(
+            {
+                "point": ip,
+                "overrides": point,
+                "runs": len(recs),
+                "ok": len(ok),
+                "diverged": n_div,
+                "errors": n_err,
+                "converged": success,
+                "success_rate": success / finished if finished else None,
+                "metrics": {k: metric_stats([m.get(k) for m in ok]) for k in names},
+            }
+        )
     return out
 
 
@@ -892,9 +959,10 @@ def summary_columns(sweep: Sweep, records: list[dict]) -> dict[str, list[Any]]:
         for key in fm:
             if key not in ("status", "output"):
                 metric_names.setdefault(key)
-    cols: dict[str, list[Any]] = {name: [] for name in
-                                  ("run", "point", "seed", "file", "status", "error",
-                                   "task_seconds", *keys, *metric_names)}
+    cols: dict[str, list[Any]] = {
+        name: []
+        for name in ("run", "point", "seed", "file", "status", "error", "task_seconds", *keys, *metric_names)
+    }
     for rec, fm in zip(records, flat):
         for name in ("run", "point", "seed", "file", "status", "error", "task_seconds"):
             cols[name].append(rec[name])
@@ -953,8 +1021,11 @@ def _column_array(values: list[Any]) -> np.ndarray:
     present = [v for v in values if v is not None]
     if present and all(isinstance(v, (bool, np.bool_)) for v in present) and len(present) == len(values):
         return np.asarray(values, dtype=np.int8)
-    if present and all(isinstance(v, int) and not isinstance(v, bool) for v in present) \
-            and len(present) == len(values):
+    if (
+        present
+        and all(isinstance(v, int) and not isinstance(v, bool) for v in present)
+        and len(present) == len(values)
+    ):
         return np.asarray(values, dtype=np.int64)
     if all(_is_number(v) or isinstance(v, bool) for v in present):
         return np.asarray([math.nan if v is None else float(v) for v in values], dtype=np.float64)
@@ -980,8 +1051,7 @@ def write_aggregates(out: Path, points: list[dict]) -> None:
     writer.writerow(header + stat_cols)
     for p in points:
         stats = flatten(p["metrics"])
-        row = [p["point"], *(p["overrides"].get(k) for k in keys),
-               *(p[k] for k in header[1 + len(keys):])]
+        row = [p["point"], *(p["overrides"].get(k) for k in keys), *(p[k] for k in header[1 + len(keys) :])]
         writer.writerow([_cell(v) for v in row] + [_cell(stats.get(k)) for k in stat_cols])
     _write_text(out / AGGREGATES_CSV, buf.getvalue())
 

@@ -68,8 +68,14 @@ def make_baseline(scenario: str, overrides: dict | None = None) -> dict:
     sc, _ = load_scenario(ROOT / scenario, {**entry["set"], "output.traces": False})
     metrics = run(sc).metrics
     kept = {k: v for k, v in metrics.items() if k not in TIMING}
-    return {**entry, "rtol": RTOL, "atol": ATOL, "gyrocli_version": __version__,
-            "regenerate": "python scripts/regen_baselines.py", "metrics": kept}
+    return {
+        **entry,
+        "rtol": RTOL,
+        "atol": ATOL,
+        "gyrocli_version": __version__,
+        "regenerate": "python scripts/regen_baselines.py",
+        "metrics": kept,
+    }
 
 
 def main() -> int:

@@ -39,8 +39,11 @@ def short_yaml(tmp_path) -> Path:
     raw = yaml.safe_load(PAPER.read_text())
     raw["simulation"]["duration"] = 0.05
     raw["rate"]["start_s"] = 0.01
-    raw["metrics"] = {"angle_window": [0.02, 0.05], "param_window": [0.03, 0.05],
-                      "state_window": [0.005, 0.01]}
+    raw["metrics"] = {
+        "angle_window": [0.02, 0.05],
+        "param_window": [0.03, 0.05],
+        "state_window": [0.005, 0.01],
+    }
     path = tmp_path / "short.yaml"
     path.write_text(yaml.safe_dump(raw))
     return path

@@ -189,9 +189,9 @@ class Params:
             g1=np.array([p[lay.P_G1X], p[lay.P_G1Y]]),
             g2=np.array([p[lay.P_G2X], p[lay.P_G2Y]]),
             meas_pos=bool(p[lay.P_MEAS_POS] != 0.0),
-            s=p[lay.P_S:lay.P_S + NTHETA].copy(),
-            mask=p[lay.P_MASK:lay.P_MASK + NTHETA].copy(),
-            q=p[lay.P_Q:lay.P_Q + NTHETA].copy(),
+            s=p[lay.P_S : lay.P_S + NTHETA].copy(),
+            mask=p[lay.P_MASK : lay.P_MASK + NTHETA].copy(),
+            q=p[lay.P_Q : lay.P_Q + NTHETA].copy(),
             w=np.array([p[lay.P_WX], p[lay.P_WY]]),
             gain_ls=bool(p[lay.P_GAIN_LS] != 0.0),
             filtered=bool(p[lay.P_FILTERED] != 0.0),
@@ -329,9 +329,7 @@ def omega_dot_stages(omega3: np.ndarray, h: float) -> np.ndarray:
         both use the middle value.
     """
     o0, o1, o2 = (float(v) for v in omega3)
-    return np.array([(-3.0 * o0 + 4.0 * o1 - o2) / h,
-                     (o2 - o0) / h,
-                     (o0 - 4.0 * o1 + 3.0 * o2) / h])
+    return np.array([(-3.0 * o0 + 4.0 * o1 - o2) / h, (o2 - o0) / h, (o0 - 4.0 * o1 + 3.0 * o2) / h])
 
 
 def innovation(plant: np.ndarray, obs: np.ndarray, noise: np.ndarray, meas_pos: bool) -> np.ndarray:
@@ -379,9 +377,7 @@ def measurement(plant: np.ndarray, noise: np.ndarray, meas_pos: bool) -> np.ndar
     return true_part + noise
 
 
-def observer_rhs(
-    obs: np.ndarray, th: np.ndarray, u: np.ndarray, e: np.ndarray, par: Params
-) -> np.ndarray:
+def observer_rhs(obs: np.ndarray, th: np.ndarray, u: np.ndarray, e: np.ndarray, par: Params) -> np.ndarray:
     """Time derivative of the observer (eq. 3-4 plus the position-row correction g1).
 
     Parameters
@@ -405,10 +401,24 @@ def observer_rhs(
     xh, yh, vxh, vyh = obs
     dxh = vxh + par.g1[0] * e[0]
     dyh = vyh + par.g1[1] * e[1]
-    dvxh = (-th[1] * xh - th[3] * yh - th[4] * vxh - th[6] * vyh + 2.0 * th[0] * vyh
-            + th[7] * u[0] + par.g2[0] * e[0])
-    dvyh = (-th[3] * xh - th[2] * yh - th[6] * vxh - th[5] * vyh - 2.0 * th[0] * vxh
-            + th[7] * u[1] + par.g2[1] * e[1])
+    dvxh = (
+        -th[1] * xh
+        - th[3] * yh
+        - th[4] * vxh
+        - th[6] * vyh
+        + 2.0 * th[0] * vyh
+        + th[7] * u[0]
+        + par.g2[0] * e[0]
+    )
+    dvyh = (
+        -th[3] * xh
+        - th[2] * yh
+        - th[6] * vxh
+        - th[5] * vyh
+        - 2.0 * th[0] * vxh
+        + th[7] * u[1]
+        + par.g2[1] * e[1]
+    )
     return np.array([dxh, dyh, dvxh, dvyh])
 
 
@@ -455,9 +465,7 @@ def filter_outputs(eps: np.ndarray, meas_pos: bool) -> np.ndarray:
     return np.array([eps[:, cols[0]], eps[:, cols[1]]])
 
 
-def filter_rhs(
-    eps: np.ndarray, th: np.ndarray, psi: np.ndarray, par: Params
-) -> np.ndarray:
+def filter_rhs(eps: np.ndarray, th: np.ndarray, psi: np.ndarray, par: Params) -> np.ndarray:
     """Time derivative of filters that copy the observer's error dynamics.
 
     Used for the eight regressor filters (``eps``, driven by ``psi``) and for the
@@ -485,15 +493,17 @@ def filter_rhs(
     g2x, g2y = par.g2
     pos, vel = (1.0, 0.0) if par.meas_pos else (0.0, 1.0)
     #                 epx               epy               evx                          evy
-    f = np.array([
-        [-g1x * pos,       0.0,              1.0 - g1x * vel,             0.0],           # epx'
-        [0.0,              -g1y * pos,       0.0,                         1.0 - g1y * vel],  # epy'
-        [-th[1] - g2x * pos, -th[3],         -th[4] - g2x * vel,          -th[6] + 2.0 * th[0]],
-        [-th[3],           -th[2] - g2y * pos, -th[6] - 2.0 * th[0],      -th[5] - g2y * vel],
-    ])
+    f = np.array(
+        [
+            [-g1x * pos, 0.0, 1.0 - g1x * vel, 0.0],  # epx'
+            [0.0, -g1y * pos, 0.0, 1.0 - g1y * vel],  # epy'
+            [-th[1] - g2x * pos, -th[3], -th[4] - g2x * vel, -th[6] + 2.0 * th[0]],
+            [-th[3], -th[2] - g2y * pos, -th[6] - 2.0 * th[0], -th[5] - g2y * vel],
+        ]
+    )
     d = eps @ f.T
-    d[:, 2] += psi[0]   # evx' is driven by psix_j
-    d[:, 3] += psi[1]   # evy' by psiy_j
+    d[:, 2] += psi[0]  # evx' is driven by psix_j
+    d[:, 3] += psi[1]  # evy' by psiy_j
     return d
 
 
@@ -613,7 +623,7 @@ def rhs(
     if par.sampled:
         if e_held is None:
             raise ValueError("sampled mode needs the held innovation")
-        u = state[lay.S_UHELD].copy()   # the DAC's zero-order hold
+        u = state[lay.S_UHELD].copy()  # the DAC's zero-order hold
         e = np.asarray(e_held, dtype=np.float64)
     else:
         u = controller(th, obs, par, beta[0], beta[1])
@@ -635,8 +645,8 @@ def rhs(
     inputs = np.empty((2, NTHETA + 1))
     inputs[:, :NTHETA] = psi
     inputs[:, NTHETA] = f_aug
-    filters = state[lay.S_EPS.start:lay.S_AUG.stop].reshape(NTHETA + 1, 4)
-    d[lay.S_EPS.start:lay.S_AUG.stop] = filter_rhs(filters, th, inputs, par).ravel()
+    filters = state[lay.S_EPS.start : lay.S_AUG.stop].reshape(NTHETA + 1, 4)
+    d[lay.S_EPS.start : lay.S_AUG.stop] = filter_rhs(filters, th, inputs, par).ravel()
     return d
 
 
@@ -733,10 +743,9 @@ def predict(obs: np.ndarray, par: Params) -> np.ndarray:
     w0 = par.w0
     tau = (par.delay + 0.5) * par.dt
     c, s = math.cos(w0 * tau), math.sin(w0 * tau)
-    return np.array([xh * c + vxh / w0 * s,
-                     yh * c + vyh / w0 * s,
-                     -xh * w0 * s + vxh * c,
-                     -yh * w0 * s + vyh * c])
+    return np.array(
+        [xh * c + vxh / w0 * s, yh * c + vyh / w0 * s, -xh * w0 * s + vxh * c, -yh * w0 * s + vyh * c]
+    )
 
 
 def delay_line(state: np.ndarray, u: np.ndarray, par: Params) -> None:
@@ -757,7 +766,7 @@ def delay_line(state: np.ndarray, u: np.ndarray, par: Params) -> None:
     d = par.delay
     if not 0 <= d <= SPEC_MAXDELAY:
         raise ValueError(f"P_DELAY must be in 0..{SPEC_MAXDELAY}, got {d}")
-    buf = state[lay.S_UBUF].reshape(SPEC_MAXDELAY, 2)   # a view: writes go to the state
+    buf = state[lay.S_UBUF].reshape(SPEC_MAXDELAY, 2)  # a view: writes go to the state
     if d == 0:
         state[lay.S_UHELD] = u
         return
@@ -851,8 +860,8 @@ def gamma_update(gamma: np.ndarray, z: np.ndarray, clock: float, par: Params) ->
     numpy.ndarray
         The updated, exactly symmetric Gamma (a new array).
     """
-    g = gamma @ z.T                                   # 8 x 2
-    m = np.diag(1.0 / (par.w * par.dt)) + z @ g       # 2 x 2, Z Gamma Z^T
+    g = gamma @ z.T  # 8 x 2
+    m = np.diag(1.0 / (par.w * par.dt)) + z @ g  # 2 x 2, Z Gamma Z^T
     (a, b), (c, d) = m
     m_inv = np.array([[d, -b], [-c, a]]) / (a * d - b * c)
     new = gamma - g @ m_inv @ g.T
@@ -863,9 +872,7 @@ def gamma_update(gamma: np.ndarray, z: np.ndarray, clock: float, par: Params) ->
     return new
 
 
-def trace_row(
-    state: np.ndarray, exo_row: np.ndarray, z: np.ndarray, par: Params
-) -> np.ndarray:
+def trace_row(state: np.ndarray, exo_row: np.ndarray, z: np.ndarray, par: Params) -> np.ndarray:
     """The 20 trace columns at the start of a sample.
 
     Parameters
@@ -945,7 +952,8 @@ def reference_simulate(
     if (lay.NS, lay.NP) != (SPEC_NS, SPEC_NP):
         raise RuntimeError(
             f"gyrocli/_layout.py has NS={lay.NS}, NP={lay.NP}; docs/kernel.md (and this "
-            f"reference) describe NS={SPEC_NS}, NP={SPEC_NP}")
+            f"reference) describe NS={SPEC_NS}, NP={SPEC_NP}"
+        )
     par = Params.from_array(p)
     exo = np.asarray(exo, dtype=np.float64)
     noise = np.asarray(noise, dtype=np.float64)
@@ -966,17 +974,17 @@ def reference_simulate(
     for k in range(n):
         nk = noise[k]
         e_row = exo[2 * k * par.sub]
-        z, e_held = sample_start(x, e_row, nk, par)     # step 0
+        z, e_held = sample_start(x, e_row, nk, par)  # step 0
         if k % decimate == 0:
             trace[k // decimate] = trace_row(x, e_row, z, par)
-        if par.gain_ls:                                 # step 1
+        if par.gain_ls:  # step 1
             z0 = filter_outputs(x[lay.S_EPS].reshape(NTHETA, 4), par.meas_pos)
             g = gamma_update(g, z0, x[lay.S_CLOCK], par)
-        for i in range(par.sub):                        # step 2
+        for i in range(par.sub):  # step 2
             row = 2 * (k * par.sub + i)
-            x = rk4_substep(x, exo[row:row + 3], nk, g, h, par, e_held)
+            x = rk4_substep(x, exo[row : row + 3], nk, g, h, par, e_held)
         x[lay.S_CLOCK] += par.dt  # step 3: once per sample, outside RK4
-        status = _diverged(x, g, par)                   # step 4
+        status = _diverged(x, g, par)  # step 4
         if status != lay.STATUS_OK:
             steps_done = k + 1
             break

@@ -8,18 +8,17 @@ import math
 
 import numpy as np
 import pytest
+from conftest import PAPER, short_scenario
 
 from gyrocli.config import ScenarioError, load_scenario
 from gyrocli.simulate import run
-
-from conftest import PAPER, short_scenario
 
 
 def test_event_changes_the_true_parameter_at_its_sample():
     sc = short_scenario(**{"plant.events": [{"time_s": 0.02, "parameter": "dyy", "scale": 3.0}]})
     res = run(sc)
     true = res.traces["true_dyy"]
-    k = int(round(0.02 * 200e3))
+    k = round(0.02 * 200e3)
     assert np.all(true[:k] == sc.plant.dyy) and np.all(true[k:] == 3.0 * sc.plant.dyy)
     assert "event_angle_bias_deg" in res.metrics
 
@@ -28,8 +27,13 @@ def test_event_changes_the_plant_itself():
     # The recorded true states must obey eq. 1 with the old dyy before the event and the new
     # one after it: vy' from a 5-point stencil (error ~ (w0 dt)^4 ~ 1e-4 relative) against
     # (uy - dxy vx - dyy vy - kxy x - kyy y)/m - 2 Omega vx.
-    sc = short_scenario(**{"plant.dyy": 4.5e-5, "rate": {"kind": "constant", "value_dps": 50.0},
-                           "plant.events": [{"time_s": 0.02, "parameter": "dyy", "scale": 3.0}]})
+    sc = short_scenario(
+        **{
+            "plant.dyy": 4.5e-5,
+            "rate": {"kind": "constant", "value_dps": 50.0},
+            "plant.events": [{"time_s": 0.02, "parameter": "dyy", "scale": 3.0}],
+        }
+    )
     res = run(sc)
     tr, p, dt = res.traces, sc.plant, 1 / 200e3
     vy = tr["vy"]
@@ -38,7 +42,9 @@ def test_event_changes_the_plant_itself():
     omega = math.radians(50.0)
 
     def residual(dyy):
-        model = (tr["uy"][c] - p.dxy * tr["vx"][c] - dyy * vy[c] - p.kxy * tr["x"][c] - p.kyy * tr["y"][c]) / p.m
+        model = (
+            tr["uy"][c] - p.dxy * tr["vx"][c] - dyy * vy[c] - p.kxy * tr["x"][c] - p.kyy * tr["y"][c]
+        ) / p.m
         return np.abs(dvy - model + 2 * omega * tr["vx"][c])
 
     t = res.time[c]
@@ -49,8 +55,12 @@ def test_event_changes_the_plant_itself():
 
 
 def test_drift_is_piecewise_linear():
-    sc = short_scenario(**{"plant.drift": [{"parameter": "kxx", "kind": "linear", "rate_per_s": 0.5}],
-                           "plant.drift_update_s": 0.01})
+    sc = short_scenario(
+        **{
+            "plant.drift": [{"parameter": "kxx", "kind": "linear", "rate_per_s": 0.5}],
+            "plant.drift_update_s": 0.01,
+        }
+    )
     res = run(sc)
     true = res.traces["true_kxx"]
     np.testing.assert_allclose(true[int(0.035 * 200e3)], sc.plant.kxx * (1 + 0.5 * 0.03), rtol=1e-12)
@@ -71,7 +81,14 @@ def test_use_true_parameters_is_the_true_cancellation_on_estimated_states():
     tr, p = res.traces, sc.plant
     w0sq = (2 * math.pi * 3200) ** 2
     beta = 7.27e-6 * np.sin(2 * math.pi * 500 * res.time)
-    ux = p.dxx * tr["vxh"] + p.dxy * tr["vyh"] + p.kxx * tr["xh"] + p.kxy * tr["yh"] - p.m * w0sq * tr["xh"] + beta
+    ux = (
+        p.dxx * tr["vxh"]
+        + p.dxy * tr["vyh"]
+        + p.kxx * tr["xh"]
+        + p.kxy * tr["yh"]
+        - p.m * w0sq * tr["xh"]
+        + beta
+    )
     np.testing.assert_allclose(tr["ux"], ux, rtol=1e-9, atol=1e-15)
 
 
@@ -109,12 +126,25 @@ def test_plant_options_change_the_plant():
 def test_sampled_mode_needs_compensation_and_converters_need_sampled_mode():
     with pytest.raises(ScenarioError, match="simulation.dac_bits"):
         load_scenario(PAPER, {"simulation.dac_bits": 10})
-    res = run(short_scenario(**{"simulation.mode": "sampled", "simulation.predict": True,
-                                "simulation.sinc_correction": True}))
+    res = run(
+        short_scenario(
+            **{"simulation.mode": "sampled", "simulation.predict": True, "simulation.sinc_correction": True}
+        )
+    )
     assert res.status == "ok"
     # The DAC holds: the recorded control is what was applied, constant within a sample by
-    # construction; with 64-bit converters nothing changes.
-    q = run(short_scenario(**{"simulation.mode": "sampled", "simulation.predict": True,
-                              "simulation.sinc_correction": True, "simulation.dac_bits": 64,
-                              "simulation.adc_bits": 64}))
+    # construction; with 64-bit converters of ample range (no clipping) nothing changes.
+    q = run(
+        short_scenario(
+            **{
+                "simulation.mode": "sampled",
+                "simulation.predict": True,
+                "simulation.sinc_correction": True,
+                "simulation.dac_bits": 64,
+                "simulation.adc_bits": 64,
+                "simulation.dac_full_scale_n": 1.0,
+                "simulation.adc_full_scale": 10.0,
+            }
+        )
+    )
     np.testing.assert_allclose(q.traces["x"], res.traces["x"], rtol=0, atol=1e-18)

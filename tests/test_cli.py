@@ -13,9 +13,19 @@ from gyrocli import __version__
 from gyrocli.cli import app
 
 REQUIRED = {
-    "status", "angle_error_std_deg", "angle_error_std_uncompensated_deg", "angle_error_max_deg",
-    "rate_integration_error_max_deg", "omega_error_std_dps", "param_rel_error", "state_error_std",
-    "convergence_time_s", "lag_s", "steps", "kernel_seconds", "wall_seconds",
+    "status",
+    "angle_error_std_deg",
+    "angle_error_std_uncompensated_deg",
+    "angle_error_max_deg",
+    "rate_integration_error_max_deg",
+    "omega_error_std_dps",
+    "param_rel_error",
+    "state_error_std",
+    "convergence_time_s",
+    "lag_s",
+    "steps",
+    "kernel_seconds",
+    "wall_seconds",
 }
 
 
@@ -44,17 +54,31 @@ def test_run_table_shows_paper_column(short_yaml, tmp_path):
 
 
 def test_set_overrides_reach_the_run(short_yaml, tmp_path):
-    r = CliRunner().invoke(app, ["run", str(short_yaml), "-o", str(tmp_path / "r.h5"), "--json",
-                                 "--set", "simulation.duration=0.04", "--set", "metrics.angle_window=[0.02, 0.04]",
-                                 "--set", "metrics.param_window=[0.03, 0.04]"])
+    r = CliRunner().invoke(
+        app,
+        [
+            "run",
+            str(short_yaml),
+            "-o",
+            str(tmp_path / "r.h5"),
+            "--json",
+            "--set",
+            "simulation.duration=0.04",
+            "--set",
+            "metrics.angle_window=[0.02, 0.04]",
+            "--set",
+            "metrics.param_window=[0.03, 0.04]",
+        ],
+    )
     assert r.exit_code == 0, r.output
     assert json.loads(r.stdout)["steps"] == 8000
 
 
 def test_diverged_run_exit_3_file_marked(short_yaml, tmp_path):
     out = tmp_path / "d.h5"
-    r = CliRunner().invoke(app, ["run", str(short_yaml), "-o", str(out), "--json",
-                                 "--set", "simulation.runaway_m=5e-7"])
+    r = CliRunner().invoke(
+        app, ["run", str(short_yaml), "-o", str(out), "--json", "--set", "simulation.runaway_m=5e-7"]
+    )
     assert r.exit_code == 3
     assert json.loads(r.stdout)["status"] == "diverged"
     assert "diverged" in r.stderr
@@ -65,8 +89,13 @@ def test_diverged_run_exit_3_file_marked(short_yaml, tmp_path):
 
 def test_real_subprocess(short_yaml, tmp_path):
     out = tmp_path / "s.h5"
-    proc = subprocess.run([sys.executable, "-m", "gyrocli", "run", str(short_yaml), "-o", str(out), "--json"],
-                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    proc = subprocess.run(
+        [sys.executable, "-m", "gyrocli", "run", str(short_yaml), "-o", str(out), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+    )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout)["status"] == "ok"
     assert out.exists()

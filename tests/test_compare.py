@@ -46,8 +46,13 @@ def files(tmp_path_factory):
             out["a_json"].write_text(json.dumps({**res.metrics, "output": "somewhere.h5"}))
     sweeps = {}
     for name, seed in (("s1", 5), ("s2", 5), ("s3", 6)):
-        spec = {"base": str(PAPER), "set": SHORT, "grid": {"noise.sigma": [2e-5, 3e-5]},
-                "seeds": 2, "seed": seed}
+        spec = {
+            "base": str(PAPER),
+            "set": SHORT,
+            "grid": {"noise.sigma": [2e-5, 3e-5]},
+            "seeds": 2,
+            "seed": seed,
+        }
         (d / f"{name}.yaml").write_text(yaml.safe_dump(spec))
         run_sweep(load_sweep(d / f"{name}.yaml"), d / name, workers=1)
         sweeps[name] = d / name
@@ -78,16 +83,23 @@ def test_identical_runs_exit_0(files):
 def test_different_seed_exit_1_then_loose_tolerance_exit_0(files):
     r = gyro(files["a"], files["b"])
     assert r.exit_code == 1 and "FAIL" in r.stdout and "beyond tolerance" in r.stdout
-    assert gyro(files["a"], files["b"], "--rtol", "100", "--metrics",
-                "angle_error_std_deg,param_rel_error").exit_code == 0
+    assert (
+        gyro(
+            files["a"], files["b"], "--rtol", "100", "--metrics", "angle_error_std_deg,param_rel_error"
+        ).exit_code
+        == 0
+    )
 
 
 def test_metrics_selection_prefix_and_glob(files):
     cmp = compare_paths(files["a"], files["b"], metrics=["param_rel_error", "state_*"])
     names = {r.metric for r in cmp.rows}
-    assert names == {f"param_rel_error.{k}" for k in ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy")} \
-        | {"state_error_std.x_um", "state_error_std.y_um", "state_error_std.vx_um_s",
-           "state_error_std.vy_um_s"}
+    assert names == {f"param_rel_error.{k}" for k in ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy")} | {
+        "state_error_std.x_um",
+        "state_error_std.y_um",
+        "state_error_std.vx_um_s",
+        "state_error_std.vy_um_s",
+    }
     # Timing only when asked for by name.
     assert {r.metric for r in compare_paths(files["a"], files["a2"]).rows}.isdisjoint(TIMING)
     timed = compare_paths(files["a"], files["a2"], metrics=["wall_seconds"])
@@ -144,11 +156,14 @@ def test_sweep_folders(files):
     assert gyro(printed, files["s1"], "--rtol", "0").exit_code == 0
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda d, f: d / "missing.h5", "no such file"),
-    (lambda d, f: f["other_grid"], "different grid points"),
-    (lambda d, f: d, "not a sweep folder"),
-])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda d, f: d / "missing.h5", "no such file"),
+        (lambda d, f: f["other_grid"], "different grid points"),
+        (lambda d, f: d, "not a sweep folder"),
+    ],
+)
 def test_bad_input_exit_2(files, make, message):
     r = gyro(files["s1"], make(files["dir"], files))
     assert r.exit_code == 2, r.output

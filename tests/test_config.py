@@ -5,12 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from conftest import PAPER
 from typer.testing import CliRunner
 
 from gyrocli.cli import app
 from gyrocli.config import ScenarioError, load_scenario, split_override
-
-from conftest import PAPER
 
 BAD = sorted((Path(__file__).parent / "data" / "bad").glob("*.yaml"))
 # What each bad file's message must name.
@@ -66,7 +65,9 @@ def test_missing_file_and_unwritable_output(tmp_path):
 
 def test_set_values_are_yaml():
     assert split_override("observer.initial_error={m: 0.2, kxx: -0.2}") == (
-        "observer.initial_error", {"m": 0.2, "kxx": -0.2})
+        "observer.initial_error",
+        {"m": 0.2, "kxx": -0.2},
+    )
     assert split_override("angle.order=4") == ("angle.order", 4)
     with pytest.raises(ScenarioError):
         split_override("no_equals_sign")
@@ -74,11 +75,24 @@ def test_set_values_are_yaml():
 
 def test_required_dotted_keys_exist():
     keys = {
-        "seed": 7, "simulation.duration": 0.2, "simulation.sample_rate": 100e3, "noise.sigma": 1e-5,
-        "plant.m": 2e-7, "plant.kxx": 60.0, "plant.kyy": 90.0, "plant.kxy": 10.0, "plant.dxx": 3e-6,
-        "plant.dyy": 4e-6, "plant.dxy": 1e-7, "controller.w0_hz": 3100.0, "angle.order": 4,
-        "angle.cutoff_hz": 150.0, "observer.kind": "lyapunov", "observer.initial_error": 0.1,
-        "metrics.angle_window": [0.1, 0.2], "metrics.param_window": [0.1, 0.2],
+        "seed": 7,
+        "simulation.duration": 0.2,
+        "simulation.sample_rate": 100e3,
+        "noise.sigma": 1e-5,
+        "plant.m": 2e-7,
+        "plant.kxx": 60.0,
+        "plant.kyy": 90.0,
+        "plant.kxy": 10.0,
+        "plant.dxx": 3e-6,
+        "plant.dyy": 4e-6,
+        "plant.dxy": 1e-7,
+        "controller.w0_hz": 3100.0,
+        "angle.order": 4,
+        "angle.cutoff_hz": 150.0,
+        "observer.kind": "lyapunov",
+        "observer.initial_error": 0.1,
+        "metrics.angle_window": [0.1, 0.2],
+        "metrics.param_window": [0.1, 0.2],
     }
     sc, _ = load_scenario(PAPER, keys)
     assert sc.seed == 7 and sc.plant.m == 2e-7 and sc.angle.order == 4
@@ -106,7 +120,7 @@ def test_validate_prints_the_resolved_scenario():
 def test_rate_table_relative_to_scenario(tmp_path):
     (tmp_path / "rate.csv").write_text("time_s,rate_dps\n0,0\n0.5,100\n1,100\n")
     scenario = tmp_path / "s.yaml"
-    scenario.write_text(f"rate:\n  kind: table\n  file: rate.csv\n")
+    scenario.write_text("rate:\n  kind: table\n  file: rate.csv\n")
     sc, _ = load_scenario(scenario)
     assert Path(sc.rate.file).is_absolute()
     import numpy as np

@@ -37,7 +37,7 @@ import pytest
 
 core = pytest.importorskip("gyrocli._core")
 
-from gyrocli import _layout as lay
+from gyrocli import _layout as lay  # noqa: E402 - only once the kernel is known to import
 
 try:  # ``python -m pytest`` from the repo root, or tests/ made a package
     from tests.reference_stepper import reference_simulate
@@ -124,36 +124,48 @@ CASES = {
     # With DEFAULTS' Gamma0 the paper's direction runs away (|x| > 1 mm) after ~2300 samples,
     # so V1's Gamma0, with a process noise on 1..7 large enough for its fading to show.
     "augmented-paper-direction": Case(
-        1, 0, 0, 1, dataclasses.replace(V1, q=(1e-2,) + (1e-1,) * 7, qdecay=2.5e-3)),
+        1, 0, 0, 1, dataclasses.replace(V1, q=(1e-2,) + (1e-1,) * 7, qdecay=2.5e-3)
+    ),
     # The augmented error with Gamma held at Gamma0 (P_GAIN_LS = 0): the clock still runs.
-    "constant-gamma-augmented": Case(
-        0, 1, 0, 1, dataclasses.replace(DEFAULTS, gamma0=(1e-1,) + (1e-7,) * 7)),
+    "constant-gamma-augmented": Case(0, 1, 0, 1, dataclasses.replace(DEFAULTS, gamma0=(1e-1,) + (1e-7,) * 7)),
     # --- the 71-state kernel's options, all on the scenario's defaults ---
     # Sampled mode, no delay: DAC zero-order hold, ADC sample, the innovation held.
     "sampled": Case(1, 1, 0, 1, DEFAULTS, SAMPLED),
     "sampled-predict-sinc": Case(1, 1, 0, 1, DEFAULTS, SAMPLED + PREDICT_SINC),
     # Two samples of delay need the prediction (without it the loop runs away, see below).
-    "sampled-delay2-predict-sinc": Case(
-        1, 1, 0, 1, DEFAULTS, SAMPLED + ((lay.P_DELAY, 2.0),) + PREDICT_SINC),
+    "sampled-delay2-predict-sinc": Case(1, 1, 0, 1, DEFAULTS, SAMPLED + ((lay.P_DELAY, 2.0),) + PREDICT_SINC),
     # Position measurement: the ADC reads x, y; the held innovation is on position.
     "sampled-position-delay1-predict": Case(
-        1, 1, 1, 1, DEFAULTS, SAMPLED + ((lay.P_DELAY, 1.0), (lay.P_PREDICT, 1.0))),
-    "sampled-quantized-10bit": Case(1, 1, 0, 1, DEFAULTS, SAMPLED + (
-        (lay.P_DAC_LSB, DAC10[0]), (lay.P_DAC_FS, DAC10[1]),
-        (lay.P_ADC_LSB, ADC10[0]), (lay.P_ADC_FS, ADC10[1]))),
+        1, 1, 1, 1, DEFAULTS, SAMPLED + ((lay.P_DELAY, 1.0), (lay.P_PREDICT, 1.0))
+    ),
+    "sampled-quantized-10bit": Case(
+        1,
+        1,
+        0,
+        1,
+        DEFAULTS,
+        SAMPLED
+        + (
+            (lay.P_DAC_LSB, DAC10[0]),
+            (lay.P_DAC_FS, DAC10[1]),
+            (lay.P_ADC_LSB, ADC10[0]),
+            (lay.P_ADC_FS, ADC10[1]),
+        ),
+    ),
     "use-true": Case(1, 1, 0, 1, DEFAULTS, ((lay.P_USE_TRUE, 1.0),)),
-    "use-true-sampled-delay1-predict-sinc": Case(1, 1, 0, 1, DEFAULTS, SAMPLED + (
-        (lay.P_USE_TRUE, 1.0), (lay.P_DELAY, 1.0)) + PREDICT_SINC),
-    "centrifugal-angacc": Case(
-        1, 1, 0, 1, DEFAULTS, ((lay.P_CENTRIFUGAL, 1.0), (lay.P_ANGACC, 1.0))),
+    "use-true-sampled-delay1-predict-sinc": Case(
+        1, 1, 0, 1, DEFAULTS, SAMPLED + ((lay.P_USE_TRUE, 1.0), (lay.P_DELAY, 1.0)) + PREDICT_SINC
+    ),
+    "centrifugal-angacc": Case(1, 1, 0, 1, DEFAULTS, ((lay.P_CENTRIFUGAL, 1.0), (lay.P_ANGACC, 1.0))),
     "centrifugal-angacc-fast-rate": Case(
-        1, 1, 0, 1, DEFAULTS, ((lay.P_CENTRIFUGAL, 1.0), (lay.P_ANGACC, 1.0)), FAST_RATE),
+        1, 1, 0, 1, DEFAULTS, ((lay.P_CENTRIFUGAL, 1.0), (lay.P_ANGACC, 1.0)), FAST_RATE
+    ),
 }
 # The cases written for the 53-state kernel run with sub = 1 and 2. Of the new ones (a
 # reference run costs ~1 s per sub-step of its 2500 samples) only those where sub matters
 # most: the hold over several sub-steps with the delay line, and Omega' from a parabola
 # spanning h = dt/sub.
-NEW_CASES = list(CASES)[list(CASES).index("sampled"):]
+NEW_CASES = list(CASES)[list(CASES).index("sampled") :]
 SUBS = {name: (1, 2) for name in CASES}
 SUBS.update({name: (1,) for name in NEW_CASES})
 SUBS["sampled-delay2-predict-sinc"] = SUBS["centrifugal-angacc-fast-rate"] = (1, 2)
@@ -183,7 +195,14 @@ def make_case(
     meas_pos, tune = case.meas_pos, case.tuning
     p = np.zeros(lay.NP)
     p[[lay.P_M, lay.P_KXX, lay.P_KYY, lay.P_KXY, lay.P_DXX, lay.P_DYY, lay.P_DXY]] = (
-        M, KXX, KYY, KXY, DXX, DYY, DXY)
+        M,
+        KXX,
+        KYY,
+        KXY,
+        DXX,
+        DYY,
+        DXY,
+    )
     p[lay.P_W0SQ] = W0**2
     if meas_pos:
         p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = (2e4, 2e4, 1e8, 1e8)
@@ -191,9 +210,9 @@ def make_case(
         p[[lay.P_G1X, lay.P_G1Y, lay.P_G2X, lay.P_G2Y]] = (0.0, 0.0, 1e4, 1e4)
     noise_sd = NOISE_SD[meas_pos]
     p[lay.P_MEAS_POS] = meas_pos
-    p[lay.P_S:lay.P_S + 8] = np.r_[tune.omega_scale, TRUE_THETA[1:]]
-    p[lay.P_MASK:lay.P_MASK + 8] = 1.0
-    p[lay.P_Q:lay.P_Q + 8] = tune.q
+    p[lay.P_S : lay.P_S + 8] = np.r_[tune.omega_scale, TRUE_THETA[1:]]
+    p[lay.P_MASK : lay.P_MASK + 8] = 1.0
+    p[lay.P_Q : lay.P_Q + 8] = tune.q
     p[lay.P_WX] = p[lay.P_WY] = 1.0 / (noise_sd**2 * DT) if tune.w is None else tune.w
     p[lay.P_GAIN_LS] = case.gain_ls
     p[lay.P_FILTERED] = case.filtered
@@ -260,14 +279,15 @@ def _assert_close(actual, desired, scale, what):
     if bad.any():
         idx = np.argwhere(bad)[0]
         ratio = np.max(np.where(finite & (scale > 0), err / np.where(scale > 0, scale, 1), 0))
-        pytest.fail(f"{what}: {bad.sum()} entries off, first at {tuple(idx)}: "
-                    f"{actual[tuple(idx)]!r} vs {desired[tuple(idx)]!r}; max err/scale {ratio:.3g}")
+        pytest.fail(
+            f"{what}: {bad.sum()} entries off, first at {tuple(idx)}: "
+            f"{actual[tuple(idx)]!r} vs {desired[tuple(idx)]!r}; max err/scale {ratio:.3g}"
+        )
 
 
 def assert_trace_close(actual, desired, what="trace"):
     """Compare traces column by column, each relative to its largest finite value."""
-    scale = np.nanmax(np.abs(np.where(np.isfinite(desired), desired, np.nan)), axis=0,
-                      initial=0.0)
+    scale = np.nanmax(np.abs(np.where(np.isfinite(desired), desired, np.nan)), axis=0, initial=0.0)
     _assert_close(actual, desired, scale, what)
 
 
@@ -302,8 +322,11 @@ def assert_gamma_close(actual, desired):
 # --- tests -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("name", "sub"), [(name, sub) for name in CASES for sub in SUBS[name]],
-                         ids=[f"{name}-{sub}" for name in CASES for sub in SUBS[name]])
+@pytest.mark.parametrize(
+    ("name", "sub"),
+    [(name, sub) for name in CASES for sub in SUBS[name]],
+    ids=[f"{name}-{sub}" for name in CASES for sub in SUBS[name]],
+)
 def test_kernel_matches_reference(name, sub):
     inputs = make_case(N_STEPS, sub, CASES[name])
     r_status, r_done, r_trace, r_state, r_gamma = reference_run(name, sub)
@@ -359,9 +382,16 @@ def test_state_continuation_across_calls(name):
     state2, gamma2 = state.copy(), gamma.copy()
     first = np.full((n1, lay.NT), np.nan)
     second = np.full((N_STEPS - n1, lay.NT), np.nan)
-    core.simulate(p, exo[:2 * n1 * sub + 1], noise[:n1], state2, gamma2, first, 1)
-    core.simulate(p, np.ascontiguousarray(exo[2 * n1 * sub:]), np.ascontiguousarray(noise[n1:]),
-                  state2, gamma2, second, 1)
+    core.simulate(p, exo[: 2 * n1 * sub + 1], noise[:n1], state2, gamma2, first, 1)
+    core.simulate(
+        p,
+        np.ascontiguousarray(exo[2 * n1 * sub :]),
+        np.ascontiguousarray(noise[n1:]),
+        state2,
+        gamma2,
+        second,
+        1,
+    )
 
     np.testing.assert_array_equal(np.vstack([first, second]), whole)
     np.testing.assert_array_equal(state2, state1)
@@ -408,7 +438,7 @@ def test_runaway_mid_run(name):
     peak = np.abs(trace[1:, [0, 1, 4, 5]]).max(axis=1)
     crossing = int(np.argmax(peak > limit))
     assert 0 < crossing < n - 2, "limit should be crossed part-way"
-    assert np.min(np.abs(peak[:crossing + 1] - limit)) > 1e-6 * limit, "too close to call"
+    assert np.min(np.abs(peak[: crossing + 1] - limit)) > 1e-6 * limit, "too close to call"
 
     p[lay.P_RUNAWAY] = limit
     _compare_diverged_run(p, exo, noise, state, gamma, lay.STATUS_RUNAWAY, crossing + 1)
@@ -418,8 +448,7 @@ def test_runaway_mid_run(name):
 def test_clock_advances_by_dt_once_per_sample(gain_ls):
     # clock <- clock + dt after each sample (step 3), whatever the gain law; RK4 leaves it.
     n, sub, start = 777, 2, 0.25
-    p, exo, noise, state, gamma = make_case(n, sub, dataclasses.replace(
-        CASES["augmented"], gain_ls=gain_ls))
+    p, exo, noise, state, gamma = make_case(n, sub, dataclasses.replace(CASES["augmented"], gain_ls=gain_ls))
     state[lay.S_CLOCK] = start
     _, done, _, final, _ = run_kernel(p, exo, noise, state, gamma, record=False)
     assert done == n
@@ -436,7 +465,7 @@ def test_process_noise_fades_on_all_but_omega(qdecay):
     # Independent of the reference: the fade exp(-clock/P_QDECAY) spares Q_0 (Omega).
     n, start = 1000, 0.5e-3
     p, exo, noise, state, gamma0 = make_case(n, 1, CASES["augmented"])
-    p[lay.P_MASK:lay.P_MASK + 8] = 0.0
+    p[lay.P_MASK : lay.P_MASK + 8] = 0.0
     p[lay.P_QDECAY] = qdecay
     state[lay.S_THETA] = TRUE_THETA  # a stable closed loop
     state[lay.S_CLOCK] = start
@@ -448,7 +477,7 @@ def test_process_noise_fades_on_all_but_omega(qdecay):
 
     clocks = start + DT * np.arange(n)
     fade = np.exp(-clocks / qdecay) if qdecay > 0 else np.ones(n)
-    q = p[lay.P_Q:lay.P_Q + 8]
+    q = p[lay.P_Q : lay.P_Q + 8]
     added = DT * np.r_[n * q[0], q[1:] * fade.sum()]
     expected = np.diag(gamma0.reshape(8, 8)) + added
     g = gamma.reshape(8, 8)
@@ -483,8 +512,7 @@ def test_each_option_changes_the_run(name):
         _, _, other, _, _ = run_kernel(p, exo, noise, state, gamma)
         rows = ~np.isnan(other).any(axis=1)  # without it the run may stop early
         change = _max_column_change(other[rows], trace[rows])
-        assert change > (10 if weak else 1e3) * RTOL, (
-            f"p[{index}] = {value} hardly matters ({change:.1e})")
+        assert change > (10 if weak else 1e3) * RTOL, f"p[{index}] = {value} hardly matters ({change:.1e})"
 
 
 def test_sampled_delay_without_prediction_runs_away():
@@ -518,8 +546,7 @@ def test_delay_line_hands_out_its_contents_oldest_first(delay):
     ker = run_kernel(p, exo, noise, state, gamma)
     ref = run_reference(p, exo, noise, state, gamma)
     assert ker[:2] == ref[:2] == (lay.STATUS_OK, n)
-    np.testing.assert_array_equal(ker[2][:delay, 16:18],
-                                  state[lay.S_UBUF].reshape(-1, 2)[:delay])
+    np.testing.assert_array_equal(ker[2][:delay, 16:18], state[lay.S_UBUF].reshape(-1, 2)[:delay])
     assert_trace_close(ker[2], ref[2])
     line = lay.S_UBUF
     _assert_close(ker[3][line], ref[3][line], _pair_scale(ref[3][line]), "delay line")
@@ -537,27 +564,34 @@ def test_converters_quantize_and_clip():
     th = trace[:, 8:16]
     xh, yh, vxh, vyh = trace[:, 4], trace[:, 5], trace[:, 6], trace[:, 7]
     mh, w0sq = 1.0 / th[:, 7], p[lay.P_W0SQ]
-    beta = exo[0:2 * N_STEPS:2, 1:3]  # sub = 1: row 2k is the sample instant
-    u_in = np.column_stack([
-        mh * (th[:, 4] * vxh + th[:, 6] * vyh + th[:, 1] * xh + th[:, 3] * yh - w0sq * xh),
-        mh * (th[:, 6] * vxh + th[:, 5] * vyh + th[:, 3] * xh + th[:, 2] * yh - w0sq * yh),
-    ]) + beta
+    beta = exo[0 : 2 * N_STEPS : 2, 1:3]  # sub = 1: row 2k is the sample instant
+    u_in = (
+        np.column_stack(
+            [
+                mh * (th[:, 4] * vxh + th[:, 6] * vyh + th[:, 1] * xh + th[:, 3] * yh - w0sq * xh),
+                mh * (th[:, 6] * vxh + th[:, 5] * vyh + th[:, 3] * xh + th[:, 2] * yh - w0sq * yh),
+            ]
+        )
+        + beta
+    )
     z_in = trace[:, 2:4] + noise
-    for what, out, v_in, (lsb, fs) in (("DAC", trace[:, 16:18], u_in, DAC10),
-                                       ("ADC", trace[:, 18:20], z_in, ADC10)):
+    for what, out, v_in, (lsb, fs) in (
+        ("DAC", trace[:, 16:18], u_in, DAC10),
+        ("ADC", trace[:, 18:20], z_in, ADC10),
+    ):
         steps = out / lsb  # LSB * integer, divided by LSB again: integers to round-off
         assert np.abs(steps - np.round(steps)).max() < 1e-9, f"{what}: off the grid"
         assert np.abs(out).max() <= fs, what
         clipped = np.abs(v_in) > fs * (1 + 1e-9)
         inside = np.abs(v_in) < fs * (1 - 1e-9)
         assert clipped.sum() >= 10, f"{what}: the case should clip"
-        np.testing.assert_array_equal(out[clipped], np.sign(v_in[clipped]) * fs,
-                                      err_msg=f"{what}: not clipped at full scale")
+        np.testing.assert_array_equal(
+            out[clipped], np.sign(v_in[clipped]) * fs, err_msg=f"{what}: not clipped at full scale"
+        )
         assert np.all(np.abs(out[inside] - v_in[inside]) <= 0.5 * lsb * (1 + 1e-9)), what
 
 
-@pytest.mark.parametrize("index", [lay.S_AUG.start, lay.S_CLOCK, lay.S_UHELD.start,
-                                   lay.S_UBUF.stop - 1])
+@pytest.mark.parametrize("index", [lay.S_AUG.start, lay.S_CLOCK, lay.S_UHELD.start, lay.S_UBUF.stop - 1])
 def test_divergence_check_covers_all_states(index):
     # Continuous mode without the augmented error or the fade: xi, the clock, the held
     # control and the delay line feed nothing else, so a NaN there stays there (in xi it
@@ -602,7 +636,7 @@ def test_sampled_plant_is_the_exact_zero_order_hold():
     scipy_linalg = pytest.importorskip("scipy.linalg")
     n, sub = 2000, 4
     p, exo, noise, state, gamma = make_case(n, sub, CASES["sampled"])
-    p[lay.P_MASK:lay.P_MASK + 8] = 0.0
+    p[lay.P_MASK : lay.P_MASK + 8] = 0.0
     noise[:] = 0.0
     exo[:, 0] = 0.0
     state[lay.S_THETA] = TRUE_THETA
@@ -618,15 +652,23 @@ def test_sampled_plant_is_the_exact_zero_order_hold():
     # The observer never leaves the plant; the control is the ideal law plus beta.
     np.testing.assert_allclose(trace[:, 4:8] / scale, trace[:, 0:4] / scale, rtol=0, atol=1e-12)
     x, y, vx, vy = X[:-1].T
-    ideal = np.column_stack([DXX * vx + DXY * vy + KXX * x + KXY * y - M * W0**2 * x,
-                             DXY * vx + DYY * vy + KXY * x + KYY * y - M * W0**2 * y])
-    ideal += exo[0:2 * n * sub:2 * sub, 1:3]
+    ideal = np.column_stack(
+        [
+            DXX * vx + DXY * vy + KXX * x + KXY * y - M * W0**2 * x,
+            DXY * vx + DYY * vy + KXY * x + KYY * y - M * W0**2 * y,
+        ]
+    )
+    ideal += exo[0 : 2 * n * sub : 2 * sub, 1:3]
     np.testing.assert_allclose(u, ideal, rtol=0, atol=1e-12 * np.abs(u).max())
 
-    A = np.array([[0.0, 0.0, 1.0, 0.0],
-                  [0.0, 0.0, 0.0, 1.0],
-                  [-KXX / M, -KXY / M, -DXX / M, -DXY / M],
-                  [-KXY / M, -KYY / M, -DXY / M, -DYY / M]])
+    A = np.array(
+        [
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [-KXX / M, -KXY / M, -DXX / M, -DXY / M],
+            [-KXY / M, -KYY / M, -DXY / M, -DYY / M],
+        ]
+    )
     B = np.array([[0.0, 0.0], [0.0, 0.0], [1.0 / M, 0.0], [0.0, 1.0 / M]])
     phi = scipy_linalg.expm(A * DT)
     gam = np.linalg.solve(A, (phi - np.eye(4)) @ B)
@@ -650,8 +692,7 @@ def test_64_bit_converters_equal_no_converters():
     base = make_case(N_STEPS, 1, CASES["sampled-predict-sinc"])
     _, _, plain, plain_state, _ = run_kernel(*base)
     p, exo, noise, state, gamma = (a.copy() for a in base)
-    (p[lay.P_DAC_LSB], p[lay.P_DAC_FS]), (p[lay.P_ADC_LSB], p[lay.P_ADC_FS]) = (
-        bits(64, 1e-3), bits(64, 1.0))
+    (p[lay.P_DAC_LSB], p[lay.P_DAC_FS]), (p[lay.P_ADC_LSB], p[lay.P_ADC_FS]) = (bits(64, 1e-3), bits(64, 1.0))
     status, done, quant, quant_state, _ = run_kernel(p, exo, noise, state, gamma)
     assert (status, done) == (lay.STATUS_OK, N_STEPS)
     scale = np.abs(plain).max(axis=0)

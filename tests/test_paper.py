@@ -7,11 +7,10 @@ Monte Carlo sweep's job (configs/sweep_paper_mc.yaml), reported in the README.
 from __future__ import annotations
 
 import pytest
+from conftest import PAPER
 
 from gyrocli.config import load_scenario
 from gyrocli.simulate import run
-
-from conftest import PAPER
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +28,11 @@ def test_mass_and_stiffness_within_1e_3(paper, name):
     assert paper["param_rel_error"][name] <= 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason="target not reached with the paper's 500 Hz excitation: "
-                   "measured 0.87 deg on this seed, 0.81 deg median over 20 (README)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="target not reached with the paper's 500 Hz excitation: "
+    "measured 0.87 deg on this seed, 0.81 deg median over 20 (README)",
+)
 def test_angle_error_at_or_below_the_papers(paper):
     assert paper["angle_error_std_deg"] <= 0.23
 

@@ -6,19 +6,23 @@ import math
 
 import numpy as np
 import pytest
+from conftest import short_scenario
 
 from gyrocli import _core
 from gyrocli import _layout as L
 from gyrocli.angle import CausalFilter, Unwrapper, dc_group_delay, lowpass, orbit_angle
 from gyrocli.simulate import kernel_inputs, run
 
-from conftest import short_scenario
-
 
 def ideal(**extra):
     """Perfect estimates, no noise, no adaptation: the compensated gyroscope of eq. 6."""
-    base = {"noise.sigma": 0.0, "observer.initial_error": 0.0, "observer.adapt": [],
-            "observer.initial_state": "true", "observer.gain_law": "constant"}
+    base = {
+        "noise.sigma": 0.0,
+        "observer.initial_error": 0.0,
+        "observer.adapt": [],
+        "observer.initial_state": "true",
+        "observer.gain_law": "constant",
+    }
     return short_scenario(**{**base, **extra})
 
 
@@ -26,9 +30,14 @@ def ideal(**extra):
 def test_orbit_precesses_at_minus_omega(rate_dps):
     # x'' + w0^2 x = 2 Omega y' (and y) has the exact solution z = e^{-i Omega t}(...): the
     # ellipse turns at -Omega (Friedland & Hutton). beta off so the orbit is a clean ellipse.
-    sc = ideal(**{"rate": {"kind": "constant", "value_dps": rate_dps},
-                  "observer.initial_omega_dps": rate_dps,
-                  "excitation.x.amplitude_n": 0.0, "excitation.y.amplitude_n": 0.0})
+    sc = ideal(
+        **{
+            "rate": {"kind": "constant", "value_dps": rate_dps},
+            "observer.initial_omega_dps": rate_dps,
+            "excitation.x.amplitude_n": 0.0,
+            "excitation.y.amplitude_n": 0.0,
+        }
+    )
     res = run(sc)
     t, phi = res.time, res.traces["phi"]
     slope = np.polyfit(t, phi, 1)[0]

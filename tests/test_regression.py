@@ -41,4 +41,5 @@ def test_metrics_match_baseline(baseline, tmp_path):
     assert not cmp.failures, (
         f"{baseline.name}: {len(cmp.failures)} metric(s) beyond rtol={cmp.rtol:g}, "
         f"atol={cmp.atol:g}:\n{moved}\nIf the change is intended: "
-        "python scripts/regen_baselines.py")
+        "python scripts/regen_baselines.py"
+    )

@@ -130,13 +130,17 @@ def test_parameter_event_adds_figs_11_and_12(tmp_path):
     figs = figures.run_figures(d)
     assert [n for n, _ in figs][-2:] == ["fig11_event_parameters", "fig12_event_angle"]
     rep = report.report(path, tmp_path / "rep", "png")
-    assert png_size(tmp_path / "rep" / "fig11_event_parameters.png") == expected_size("fig11_event_parameters")
+    assert png_size(tmp_path / "rep" / "fig11_event_parameters.png") == expected_size(
+        "fig11_event_parameters"
+    )
     assert len(rep.files) == 8
 
 
 def test_event_times_reads_any_spelling():
-    sc = SimpleNamespace(plant=SimpleNamespace(events=[SimpleNamespace(time_s=0.5)]),
-                         events=[{"at_s": 0.2}, {"param": "dxx"}, {"time_s": 0.5}])
+    sc = SimpleNamespace(
+        plant=SimpleNamespace(events=[SimpleNamespace(time_s=0.5)]),
+        events=[{"at_s": 0.2}, {"param": "dxx"}, {"time_s": 0.5}],
+    )
     assert report.event_times(sc) == [0.2, 0.5]
 
 
@@ -217,8 +221,9 @@ def test_cli_report_ok(short_run, tmp_path, one_figure):
 # --- sweeps -------------------------------------------------------------------------------
 
 
-def fabricate_summary(folder: Path, metrics: dict, grid: dict[str, list], seeds: int,
-                      random_key: str | None = "plant.kxx") -> Path:
+def fabricate_summary(
+    folder: Path, metrics: dict, grid: dict[str, list], seeds: int, random_key: str | None = "plant.kxx"
+) -> Path:
     """A summary.csv laid out as ``gyro sweep`` writes it, from one real run's metrics.
 
     Each run scales the metrics by a seeded factor; the first run of each point diverges
@@ -227,17 +232,40 @@ def fabricate_summary(folder: Path, metrics: dict, grid: dict[str, list], seeds:
     rng = np.random.default_rng(4)
     flat = {k: v for k, v in flatten(metrics).items() if k not in ("status", "output")}
     keys = list(grid)
-    header = ["run", "point", "seed", "file", "status", "error", "task_seconds", *keys,
-              *([random_key] if random_key else []), *flat]
+    header = [
+        "run",
+        "point",
+        "seed",
+        "file",
+        "status",
+        "error",
+        "task_seconds",
+        *keys,
+        *([random_key] if random_key else []),
+        *flat,
+    ]
     rows = []
-    points = [dict(zip(keys, vals)) for vals in np.array(np.meshgrid(*grid.values(), indexing="ij")
-                                                         ).reshape(len(keys), -1).T] if keys else [{}]
+    points = (
+        [
+            dict(zip(keys, vals))
+            for vals in np.array(np.meshgrid(*grid.values(), indexing="ij")).reshape(len(keys), -1).T
+        ]
+        if keys
+        else [{}]
+    )
     for ip, point in enumerate(points):
         for js in range(seeds):
             run_i = len(rows)
             status = "diverged" if js == 0 else "ok"
-            row = {"run": run_i, "point": ip, "seed": 1000 + js, "file": f"runs/p{ip}-s{js}.h5",
-                   "status": status, "error": "", "task_seconds": 0.05}
+            row = {
+                "run": run_i,
+                "point": ip,
+                "seed": 1000 + js,
+                "file": f"runs/p{ip}-s{js}.h5",
+                "status": status,
+                "error": "",
+                "task_seconds": 0.05,
+            }
             row.update({k: _csv(v) for k, v in point.items()})
             if random_key:
                 row[random_key] = repr(63.96 * (1 + 0.05 * rng.standard_normal()))
@@ -284,10 +312,18 @@ def test_sweep_two_key_grid(short_metrics, tmp_path):
 
     rep = report.report(tmp_path / "sw", tmp_path / "rep", "both")
     names = [p.name for p in rep.files]
-    assert names == ["sweep_dist_angle.png", "sweep_dist_params.png", "sweep_dist_states.png",
-                     "sweep_dist_other.png", "sweep_heatmap.png",
-                     "sweep_success_observer_initial_error.png", "sweep_success_noise_sigma.png",
-                     "aggregates.csv", "summary.md", "report.html"]
+    assert names == [
+        "sweep_dist_angle.png",
+        "sweep_dist_params.png",
+        "sweep_dist_states.png",
+        "sweep_dist_other.png",
+        "sweep_heatmap.png",
+        "sweep_success_observer_initial_error.png",
+        "sweep_success_noise_sigma.png",
+        "aggregates.csv",
+        "summary.md",
+        "report.html",
+    ]
     for p in rep.files:
         if p.suffix == ".png":
             kind = re.sub(r"_(angle|params|states|other|observer_initial_error|noise_sigma)$", "", p.stem)
@@ -313,8 +349,13 @@ def test_sweep_monte_carlo_only(short_metrics, tmp_path):
 
 
 def test_sweep_categorical_key(short_metrics, tmp_path):
-    fabricate_summary(tmp_path / "cat", short_metrics, {"observer.gain_law": ["least_squares", "constant"]},
-                      seeds=3, random_key=None)
+    fabricate_summary(
+        tmp_path / "cat",
+        short_metrics,
+        {"observer.gain_law": ["least_squares", "constant"]},
+        seeds=3,
+        random_key=None,
+    )
     rep = report.report(tmp_path / "cat", tmp_path / "rep", "png")
     assert (tmp_path / "rep" / "sweep_success_observer_gain_law.png") in rep.files
 
@@ -328,7 +369,8 @@ def test_real_sweep_folder(tmp_path):
         f"base: {PAPER}\n"
         "set: {simulation.duration: 0.02, rate.start_s: 0.005, metrics.angle_window: [0.01, 0.02],\n"
         "      metrics.param_window: [0.01, 0.02], metrics.state_window: [0.005, 0.01]}\n"
-        "grid: {observer.initial_error: [0.1, 0.2]}\nseeds: 2\n")
+        "grid: {observer.initial_error: [0.1, 0.2]}\nseeds: 2\n"
+    )
     sweep.run_sweep(sweep.load_sweep(spec), tmp_path / "out", workers=1)
     rep = report.report(tmp_path / "out", tmp_path / "rep", "both")
     assert (tmp_path / "rep" / "sweep_success_observer_initial_error.png") in rep.files

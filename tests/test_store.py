@@ -7,12 +7,11 @@ import json
 import h5py
 import numpy as np
 import pytest
+from conftest import short_scenario
 
 from gyrocli import store
 from gyrocli.config import ScenarioError
 from gyrocli.simulate import run
-
-from conftest import short_scenario
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +34,8 @@ def test_h5py_layout(result, tmp_path):
             assert ds.attrs["units"] and ds.attrs["long_name"]
             assert ds.dims[0][0] == f["time"]
         assert f["metrics"].attrs["param_rel_error.m"] == pytest.approx(
-            result.metrics["param_rel_error"]["m"])
+            result.metrics["param_rel_error"]["m"]
+        )
     assert store.is_complete(path)
 
 

@@ -75,15 +75,24 @@ def stable(metrics: dict) -> dict:
 
 def test_grid_is_a_cartesian_product_first_key_slowest():
     points = grid_points({"a": [1, 2], "b": ["x", "y", "z"]})
-    assert points == [{"a": 1, "b": "x"}, {"a": 1, "b": "y"}, {"a": 1, "b": "z"},
-                      {"a": 2, "b": "x"}, {"a": 2, "b": "y"}, {"a": 2, "b": "z"}]
+    assert points == [
+        {"a": 1, "b": "x"},
+        {"a": 1, "b": "y"},
+        {"a": 1, "b": "z"},
+        {"a": 2, "b": "x"},
+        {"a": 2, "b": "y"},
+        {"a": 2, "b": "z"},
+    ]
     assert grid_points({}) == [{}]
 
 
 def test_expansion_points_seeds_files_and_overrides(tmp_path):
-    path = write_sweep(tmp_path, grid={"noise.sigma": [1e-5, 2e-5, 4e-5],
-                                       "observer.initial_error": [0.1, {"m": 0.2}]},
-                       seeds=4, seed=11)
+    path = write_sweep(
+        tmp_path,
+        grid={"noise.sigma": [1e-5, 2e-5, 4e-5], "observer.initial_error": [0.1, {"m": 0.2}]},
+        seeds=4,
+        seed=11,
+    )
     sw = load_sweep(path)
     assert len(sw.points) == 6 and len(sw.runs) == 24
     assert sw.seeds == derive_seeds(11, 4)
@@ -124,16 +133,21 @@ def test_explicit_seed_list_reproduces_gyro_run(tmp_path):
     assert [r.seed for r in sw.runs] == [5, 17]
     res = run_sweep(sw, tmp_path / "out", workers=1)
     # The same run done alone, as `gyro run paper.yaml --seed 17 --set ...` would.
-    alone = run(load_scenario(PAPER, {**SHORT, "output.traces": False, "noise.sigma": 3e-5,
-                                      "seed": 17})[0])
+    alone = run(load_scenario(PAPER, {**SHORT, "output.traces": False, "noise.sigma": 3e-5, "seed": 17})[0])
     assert stable(res.runs[1]["metrics"]) == stable(alone.metrics)
     assert stable(res.runs[0]["metrics"]) != stable(alone.metrics)
 
 
 def test_random_draws_deterministic_per_run_and_separate_from_noise(tmp_path):
-    body = {"grid": {"noise.sigma": [1e-5, 2e-5]}, "seeds": 200, "seed": 3,
-            "random": {"plant.kxx": {"dist": "normal", "rel_std": 0.05},
-                       "plant.dxx": {"dist": "uniform", "low": 3e-6, "high": 4e-6}}}
+    body = {
+        "grid": {"noise.sigma": [1e-5, 2e-5]},
+        "seeds": 200,
+        "seed": 3,
+        "random": {
+            "plant.kxx": {"dist": "normal", "rel_std": 0.05},
+            "plant.dxx": {"dist": "uniform", "low": 3e-6, "high": 4e-6},
+        },
+    }
     sw = load_sweep(write_sweep(tmp_path, "a", **body))
     again = load_sweep(write_sweep(tmp_path, "b", **body))
     kxx = np.array([r.overrides["plant.kxx"] for r in sw.runs if r.point == 0])
@@ -146,18 +160,27 @@ def test_random_draws_deterministic_per_run_and_separate_from_noise(tmp_path):
     kxx1 = [r.overrides["plant.kxx"] for r in sw.runs if r.point == 1]
     assert list(kxx) == kxx1
     # Adding a key leaves the other key's draws alone.
-    only = load_sweep(write_sweep(tmp_path, "c", **{**body, "random": {
-        "plant.kxx": {"dist": "normal", "rel_std": 0.05}}}))
-    assert [r.overrides["plant.kxx"] for r in only.runs] == [r.overrides["plant.kxx"]
-                                                               for r in sw.runs]
+    only = load_sweep(
+        write_sweep(tmp_path, "c", **{**body, "random": {"plant.kxx": {"dist": "normal", "rel_std": 0.05}}})
+    )
+    assert [r.overrides["plant.kxx"] for r in only.runs] == [r.overrides["plant.kxx"] for r in sw.runs]
     # The draws do not consume the noise stream: a run with a drawn value equals the plain
     # run with that value set by hand.
     r = sw.runs[7]
     res = execute({"index": 0, "scenario": r.scenario, "path": str(tmp_path / "r.h5")})
-    hand = run(load_scenario(PAPER, {**SHORT, "output.traces": False, "noise.sigma": 1e-5,
-                                     "plant.kxx": r.overrides["plant.kxx"],
-                                     "plant.dxx": r.overrides["plant.dxx"],
-                                     "seed": r.seed})[0])
+    hand = run(
+        load_scenario(
+            PAPER,
+            {
+                **SHORT,
+                "output.traces": False,
+                "noise.sigma": 1e-5,
+                "plant.kxx": r.overrides["plant.kxx"],
+                "plant.dxx": r.overrides["plant.dxx"],
+                "seed": r.seed,
+            },
+        )[0]
+    )
     assert stable(res["metrics"]) == stable(hand.metrics)
 
 
@@ -174,16 +197,26 @@ def test_metric_stats():
 
 # 100 ms with windows of 16 k and 12 k samples: long enough for the reductions over a window
 # to take the paths (multi-threaded BLAS, for one) whose round-off could depend on the process.
-LONGER = {"simulation.duration": 0.1, "metrics.angle_window": [0.02, 0.1],
-          "metrics.param_window": [0.04, 0.1]}
+LONGER = {
+    "simulation.duration": 0.1,
+    "metrics.angle_window": [0.02, 0.1],
+    "metrics.param_window": [0.04, 0.1],
+}
 
 
 @pytest.fixture(scope="module")
 def mc_sweep(tmp_path_factory):
     folder = tmp_path_factory.mktemp("mc")
-    return load_sweep(write_sweep(folder, set=LONGER, grid={"noise.sigma": [2e-5, 4e-5]},
-                                  seeds=3, seed=7,
-                                  random={"plant.kxy": {"dist": "normal", "rel_std": 0.01}}))
+    return load_sweep(
+        write_sweep(
+            folder,
+            set=LONGER,
+            grid={"noise.sigma": [2e-5, 4e-5]},
+            seeds=3,
+            seed=7,
+            random={"plant.kxy": {"dist": "normal", "rel_std": 0.01}},
+        )
+    )
 
 
 @pytest.fixture(scope="module")
@@ -194,19 +227,31 @@ def inline_result(mc_sweep, tmp_path_factory):
 
 def test_outputs_written(mc_sweep, inline_result):
     out, res = inline_result
-    assert all((out / name).is_file() for name in
-               (MANIFEST, SUMMARY_CSV, SUMMARY_H5, AGGREGATES_JSON, AGGREGATES_CSV))
+    assert all(
+        (out / name).is_file()
+        for name in (MANIFEST, SUMMARY_CSV, SUMMARY_H5, AGGREGATES_JSON, AGGREGATES_CSV)
+    )
     assert all(is_complete(out / r.file) for r in mc_sweep.runs)
     rows = list(csv.DictReader((out / SUMMARY_CSV).read_text().splitlines()))
     assert len(rows) == 6
-    assert {"run", "point", "seed", "status", "noise.sigma", "plant.kxy",
-            "angle_error_std_deg", "param_rel_error.m", "converged"} <= set(rows[0])
+    assert {
+        "run",
+        "point",
+        "seed",
+        "status",
+        "noise.sigma",
+        "plant.kxy",
+        "angle_error_std_deg",
+        "param_rel_error.m",
+        "converged",
+    } <= set(rows[0])
     assert float(rows[4]["angle_error_std_deg"]) == res.runs[4]["metrics"]["angle_error_std_deg"]
     with h5py.File(out / SUMMARY_H5, "r") as f:
         assert list(f["seed"][()]) == [r.seed for r in mc_sweep.runs]
         assert list(f["status"].asstr()[()]) == [r["status"] for r in res.runs]
-        np.testing.assert_array_equal(f["angle_error_std_deg"][()],
-                                      [r["metrics"]["angle_error_std_deg"] for r in res.runs])
+        np.testing.assert_array_equal(
+            f["angle_error_std_deg"][()], [r["metrics"]["angle_error_std_deg"] for r in res.runs]
+        )
     agg = json.loads((out / AGGREGATES_JSON).read_text())["points"]
     assert [p["overrides"] for p in agg] == [{"noise.sigma": 2e-5}, {"noise.sigma": 4e-5}]
     values = [r["metrics"]["angle_error_std_deg"] for r in res.runs[3:] if r["status"] == "ok"]
@@ -228,8 +273,7 @@ def test_summary_h5_reads_with_xarray(inline_result):
         assert float(ds["param_rel_error.m"][2]) == res.runs[2]["metrics"]["param_rel_error"]["m"]
 
 
-def test_two_workers_and_dask_localcluster_are_bit_identical(mc_sweep, inline_result,
-                                                             tmp_path):
+def test_two_workers_and_dask_localcluster_are_bit_identical(mc_sweep, inline_result, tmp_path):
     pytest.importorskip("distributed")
     _, one = inline_result
     two = run_sweep(mc_sweep, tmp_path / "two", workers=2)
@@ -238,8 +282,7 @@ def test_two_workers_and_dask_localcluster_are_bit_identical(mc_sweep, inline_re
     ref = [stable(r["metrics"]) for r in one.runs]
     for label, res in (("2 processes", two), ("Dask LocalCluster", dask)):
         got = [stable(r["metrics"]) for r in res.runs]
-        diff = [(i, k, a[k], b[k]) for i, (a, b) in enumerate(zip(ref, got)) for k in a
-                if a[k] != b[k]]
+        diff = [(i, k, a[k], b[k]) for i, (a, b) in enumerate(zip(ref, got)) for k in a if a[k] != b[k]]
         # Round-off that depends on the process (e.g. a reduction handed to multi-threaded
         # BLAS, whose thread count Dask's workers set to 1) shows up here.
         assert not diff, f"{label} differs from 1 worker in {len(diff)} values, e.g. {diff[0]}"
@@ -251,8 +294,9 @@ def test_identical_runs_are_not_merged_by_a_dask_scheduler_at_an_address(tmp_pat
     distributed = pytest.importorskip("distributed")
     # Two grid points that resolve to the same scenario and seed: two tasks, two files.
     sw = load_sweep(write_sweep(tmp_path, grid={"noise.sigma": [2e-5, 2e-5]}))
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
-                                  dashboard_address=None) as cluster:
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None
+    ) as cluster:
         res = run_sweep(sw, tmp_path / "out", scheduler=cluster.scheduler_address)
     assert res.summary["executor"] == f"dask:{cluster.scheduler_address}"
     assert len(res.runs) == 2 and all(r["status"] != "error" for r in res.runs)
@@ -294,8 +338,13 @@ def test_resume_redoes_only_missing_partial_and_stale_runs(mc_sweep, inline_resu
     with h5py.File(runs / "p1-s2.h5", "a") as f:  # complete, but of another scenario
         f.attrs["scenario_sha256"] = "0" * 64
     done = []
-    res = run_sweep(mc_sweep, out, workers=1, resume=True,
-                    on_result=lambda rec, i, n: done.append((rec["file"], rec["resumed"])))
+    res = run_sweep(
+        mc_sweep,
+        out,
+        workers=1,
+        resume=True,
+        on_result=lambda rec, i, n: done.append((rec["file"], rec["resumed"])),
+    )
     redone = sorted(f for f, resumed in done if not resumed)
     assert redone == ["runs/p0-s1.h5", "runs/p1-s0.h5", "runs/p1-s2.h5"]
     assert res.summary["resumed"] == 3
@@ -318,8 +367,7 @@ def test_interrupted_sweep_keeps_finished_runs(mc_sweep, tmp_path):
     assert all(is_complete(out / "runs" / f) for f in files)
     assert not (out / SUMMARY_CSV).exists()
     done = []
-    run_sweep(mc_sweep, out, workers=2, resume=True,
-              on_result=lambda rec, i, n: done.append(rec["resumed"]))
+    run_sweep(mc_sweep, out, workers=2, resume=True, on_result=lambda rec, i, n: done.append(rec["resumed"]))
     assert done.count(True) == len(files) and done.count(False) == 6 - len(files)
 
 
@@ -327,10 +375,23 @@ def test_ctrl_c_of_the_command_then_resume(tmp_path):
     """A real `gyro sweep` on two worker processes, interrupted as a terminal would."""
     sw = write_sweep(tmp_path, set={"simulation.duration": 1.0}, seeds=6)
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-c", "from gyrocli.cli import app; app()",
-                             "sweep", str(sw), "-o", str(out), "--workers", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from gyrocli.cli import app; app()",
+            "sweep",
+            str(sw),
+            "-o",
+            str(out),
+            "--workers",
+            "2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not list((out / "runs").glob("p*.h5")):
         time.sleep(0.05)
@@ -352,14 +413,12 @@ def test_ctrl_c_of_the_command_then_resume(tmp_path):
 
 def test_cli_json_is_one_object_with_run_metrics_keys(tmp_path):
     sw = write_sweep(tmp_path, grid={"noise.sigma": [2e-5, 3e-5]}, seeds=2)
-    r = CliRunner().invoke(app, ["sweep", str(sw), "-o", str(tmp_path / "o"), "--json",
-                                 "--workers", "1"])
+    r = CliRunner().invoke(app, ["sweep", str(sw), "-o", str(tmp_path / "o"), "--json", "--workers", "1"])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     assert set(data) == {"runs", "summary"} and len(data["runs"]) == 4
     sets = [arg for k, v in SHORT.items() for arg in ("--set", f"{k}={json.dumps(v)}")]
-    one = CliRunner().invoke(app, ["run", str(PAPER), "--json", "-o", str(tmp_path / "r.h5"),
-                                   *sets])
+    one = CliRunner().invoke(app, ["run", str(PAPER), "--json", "-o", str(tmp_path / "r.h5"), *sets])
     assert one.exit_code == 0, one.output
     keys = set(json.loads(one.stdout))
     for rec in data["runs"]:
@@ -393,10 +452,13 @@ def test_bad_sweep_files_exit_2_with_one_line(path, tmp_path):
         load_sweep(path)
 
 
-@pytest.mark.parametrize("args, message", [
-    (["--scheduler", "nowhere"], "--scheduler"),
-    (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "--workers"),
-])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--scheduler", "nowhere"], "--scheduler"),
+        (["--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "--workers"),
+    ],
+)
 def test_bad_sweep_options_exit_2(args, message, tmp_path):
     sw = write_sweep(tmp_path)
     r = CliRunner().invoke(app, ["sweep", str(sw), "-o", str(tmp_path / "o"), *args])
@@ -415,8 +477,10 @@ def test_shipped_sweeps_expand():
     for name, n in sizes.items():
         sw = load_sweep(ROOT / "configs" / f"{name}.yaml")
         assert len(sw.runs) == n, name
-    levels = [p["observer.initial_error"] for p in
-              load_sweep(ROOT / "configs" / "sweep_convergence_range.yaml").points]
+    levels = [
+        p["observer.initial_error"]
+        for p in load_sweep(ROOT / "configs" / "sweep_convergence_range.yaml").points
+    ]
     assert levels[0] == 0.05 and levels[-1] == 0.5 and len(levels) == 10
     sig = [p["noise.sigma"] for p in load_sweep(ROOT / "configs" / "sweep_noise.yaml").points]
     assert sig[0] == 5e-6 and sig[-1] == 8e-5
