@@ -250,8 +250,10 @@ class Observer(_Block):
         0.1, description="time constant of the fading of the process noise on all but omega (s); 0: constant"
     )
     assumed_sigma: Positive | None = Field(
-        None, description="noise std the least-squares weight assumes (m/s); default noise.sigma"
+        None, description="noise std the least-squares weight assumes (m/s); default max(noise.sigma, min_assumed_sigma)"
     )
+    min_assumed_sigma: Positive = Field(
+        2.0e-5, description="floor of the noise std the least-squares weight assumes (m/s, or m)")
     omega_scale: Positive = Field(1.0, description="scale of the rate in the scaled coordinates (rad/s)")
     adapt: list[THETA_KEYS] = Field(
         default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],

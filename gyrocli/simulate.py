@@ -89,7 +89,9 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
         p[L.P_WX], p[L.P_WY] = ob.l31, ob.l42
     else:
         # With the filtered direction Gamma is a Kalman covariance: W = 1/(sigma^2 dt).
-        sigma = ob.assumed_sigma or max(scenario.noise.sigma, 1e-12)
+        # A quieter sensor must not make the law more aggressive than it was tuned for:
+        # the assumed noise never drops below observer.min_assumed_sigma.
+        sigma = ob.assumed_sigma or max(scenario.noise.sigma, ob.min_assumed_sigma)
         p[L.P_WX] = p[L.P_WY] = 1.0 / (sigma * sigma / sim.sample_rate)
     p[L.P_GAIN_LS] = float(ob.gain_law == "least_squares")
     p[L.P_FILTERED] = float(ob.update != "paper" or position)
