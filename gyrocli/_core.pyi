@@ -14,3 +14,13 @@ def simulate(
     trace: NDArray[np.float64],
     decimate: int,
 ) -> tuple[int, int, float]: ...
+
+def simulate_ekf(
+    p: NDArray[np.float64],
+    exo: NDArray[np.float64],
+    noise: NDArray[np.float64],
+    state: NDArray[np.float64],
+    cov: NDArray[np.float64],
+    trace: NDArray[np.float64],
+    decimate: int,
+) -> tuple[int, int, float]: ...

@@ -461,3 +461,341 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
     for i in range(64):
         gamma[i] = G[i]
     return status, steps, t_end - t_start
+
+
+# =============================================================================================
+# Extended Kalman filter observer (observer.kind: ekf). Specified in docs/kernel.md, section
+# "EKF observer"; the plain-NumPy twin is tests/reference_ekf.py. Everything above this line
+# is the Lyapunov path and is shared unchanged: Params, control/feedback (eq. 5),
+# sample_control and quantize.
+# =============================================================================================
+
+# The EKF block of the parameter vector, appended after the shared NP entries (_layout.py).
+cdef enum:
+    E_N = 57          # filter order: 12, or 13 with the rate's derivative as a state
+    E_S = 58          # 13 scales: filter state i is X[4 + i] / s_i
+    E_Q = 71          # 13 process-noise densities (scaled units^2 per second)
+    E_R = 84          # 2 measurement-noise variances per sample (physical units^2)
+    E_ALPHA = 86      # fading factor per sample at t = 0 (>= 1)
+    E_ALPHA_END = 87  # fading factor per sample for t >> E_FADE_TAU
+    E_FADE_TAU = 88   # time constant of the change from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA
+    NPE = 89
+    NE = 13           # the covariance is held as 13 x 13 whatever the order (stride NE)
+    S_OMDOT = 16      # the rate-derivative estimate (13-state filter), in the unused eps block
+
+
+cdef struct EkfParams:
+    int n             # filter order (12 or 13)
+    int h0            # first measured filter state: 2 (velocity) or 0 (position)
+    double s[NE]      # scales
+    double qdt[NE]    # process noise per sample, scaled
+    double r0, r1     # measurement noise variance per sample, scaled
+    double alpha0, alpha1, fade_tau
+
+
+cdef EkfParams fill_ekf(const double[::1] p):
+    cdef EkfParams E
+    cdef int i
+    E.n = <int>p[E_N]
+    E.h0 = 0 if p[P_MEAS_POS] != 0.0 else 2
+    for i in range(NE):
+        E.s[i] = p[E_S + i]
+        E.qdt[i] = p[E_Q + i] * p[P_DT] if i < E.n else 0.0
+    E.r0 = p[E_R] / (E.s[E.h0] * E.s[E.h0])
+    E.r1 = p[E_R + 1] / (E.s[E.h0 + 1] * E.s[E.h0 + 1])
+    E.alpha0 = p[E_ALPHA]
+    E.alpha1 = p[E_ALPHA_END]
+    E.fade_tau = p[E_FADE_TAU]
+    return E
+
+
+cdef inline void ekf_rhs(const Params* P, const EkfParams* E, const double* W, double om,
+                         double omdot, double bx, double by, double* dY) noexcept nogil:
+    # Derivatives of Y = [plant x, y, vx, vy, mean x, y, vx, vy, Omega]: the true plant
+    # (eq. 1) and the filter's model of it (eq. 3 without the innovation terms), with the
+    # control of eq. 5 on the mean; Omega-hat moves with Omega'-hat (13 states). W is a
+    # full-layout state (control() reads the estimates there).
+    cdef const double* th = W + 8
+    cdef double ux, uy
+    control(P, W, bx, by, &ux, &uy)
+    dY[0] = W[2]
+    dY[1] = W[3]
+    dY[2] = (ux - P.dxx * W[2] - P.dxy * W[3] - P.kxx * W[0] - P.kxy * W[1]) / P.m \
+        + 2.0 * om * W[3]
+    dY[3] = (uy - P.dxy * W[2] - P.dyy * W[3] - P.kxy * W[0] - P.kyy * W[1]) / P.m \
+        - 2.0 * om * W[2]
+    if P.centrifugal:
+        dY[2] = dY[2] + om * om * W[0]
+        dY[3] = dY[3] + om * om * W[1]
+    if P.angacc:
+        dY[2] = dY[2] + omdot * W[1]
+        dY[3] = dY[3] - omdot * W[0]
+    dY[4] = W[6]
+    dY[5] = W[7]
+    dY[6] = (-th[1] * W[4] - th[3] * W[5] - th[4] * W[6] - th[6] * W[7]
+             + 2.0 * th[0] * W[7] + th[7] * ux)
+    dY[7] = (-th[3] * W[4] - th[2] * W[5] - th[6] * W[6] - th[5] * W[7]
+             - 2.0 * th[0] * W[6] + th[7] * uy)
+    dY[8] = W[S_OMDOT] if E.n == NE else 0.0
+
+
+cdef inline void ekf_rk4(const Params* P, const EkfParams* E, double* X, double* W,
+                         const double* e0, const double* e1, const double* e2) noexcept nogil:
+    # One classical RK4 sub-step of the 9 integrated entries of X (plant, mean, Omega-hat);
+    # the other estimates are constant between samples. W must hold X's other entries.
+    cdef double k1[9]
+    cdef double k2[9]
+    cdef double k3[9]
+    cdef double k4[9]
+    cdef double h = P.h
+    cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
+    cdef double d1 = (e2[0] - e0[0]) / h
+    cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
+    cdef int i
+    for i in range(9):
+        W[i] = X[i]
+    ekf_rhs(P, E, W, e0[0], d0, e0[1], e0[2], k1)
+    for i in range(9):
+        W[i] = X[i] + 0.5 * h * k1[i]
+    ekf_rhs(P, E, W, e1[0], d1, e1[1], e1[2], k2)
+    for i in range(9):
+        W[i] = X[i] + 0.5 * h * k2[i]
+    ekf_rhs(P, E, W, e1[0], d1, e1[1], e1[2], k3)
+    for i in range(9):
+        W[i] = X[i] + h * k3[i]
+    ekf_rhs(P, E, W, e2[0], d2, e2[1], e2[2], k4)
+    for i in range(9):
+        X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        W[i] = X[i]
+
+
+cdef inline void ekf_update(const EkfParams* E, double* X, double zx, double zy,
+                            double* C) noexcept nogil:
+    # Measurement update at a sample: H picks filter states h0, h0 + 1 (scaled units), so
+    # S = C[h, h] + R and K = C[:, h] S^-1; Joseph form (I - KH) C (I - KH)^T + K R K^T on the
+    # upper triangle, mirrored, so C stays symmetric and positive semi-definite to round-off.
+    cdef int n = E.n, a = E.h0, b = E.h0 + 1, i, j
+    cdef double ka[NE]
+    cdef double kb[NE]
+    cdef double T[NE * NE]
+    cdef double s00, s01, s11, det, i00, i01, i11, ra, rb, v
+    ra = (zx - X[4 + a]) / E.s[a]
+    rb = (zy - X[4 + b]) / E.s[b]
+    s00 = C[NE * a + a] + E.r0
+    s01 = C[NE * a + b]
+    s11 = C[NE * b + b] + E.r1
+    det = s00 * s11 - s01 * s01
+    i00 = s11 / det
+    i01 = -s01 / det
+    i11 = s00 / det
+    for i in range(n):
+        ka[i] = C[NE * i + a] * i00 + C[NE * i + b] * i01
+        kb[i] = C[NE * i + a] * i01 + C[NE * i + b] * i11
+        X[4 + i] = X[4 + i] + E.s[i] * (ka[i] * ra + kb[i] * rb)
+    # T = (I - KH) C, then C = T (I - KH)^T + K R K^T.
+    for i in range(n):
+        for j in range(n):
+            T[NE * i + j] = C[NE * i + j] - ka[i] * C[NE * a + j] - kb[i] * C[NE * b + j]
+    for i in range(n):
+        for j in range(i, n):
+            v = (T[NE * i + j] - T[NE * i + a] * ka[j] - T[NE * i + b] * kb[j]
+                 + E.r0 * ka[i] * ka[j] + E.r1 * kb[i] * kb[j])
+            C[NE * i + j] = v
+            C[NE * j + i] = v
+
+
+cdef inline void ekf_propagate(const Params* P, const EkfParams* E, const double* X,
+                               double ux, double uy, double alpha, double* C) noexcept nogil:
+    # C <- alpha Phi C Phi^T + Q dt over one sample, Phi = I + F dt + F^2 dt^2 / 2 with the
+    # Jacobian F of the filter's model at the mean and the control of the sample instant (in
+    # scaled coordinates, Fs = S^-1 F S). Only the rows of x, y, vx, vy (and Omega, in the
+    # 13-state filter) of F are nonzero, so Phi differs from I in rows 0-3 (M below) and at
+    # (4, 12): Phi C Phi^T changes only in rows and columns 0-4.
+    cdef const double* s = E.s
+    cdef const double* th = X + 8
+    cdef int n = E.n, i, j, k
+    cdef double dt = P.dt, hdt2 = 0.5 * P.dt * P.dt
+    cdef double f2[NE]
+    cdef double f3[NE]
+    cdef double M[4 * NE]
+    cdef double T[5 * NE]
+    cdef double c02 = s[2] / s[0], c13 = s[3] / s[1], f412, g2, g3, acc
+    for j in range(NE):
+        f2[j] = 0.0
+        f3[j] = 0.0
+    # Rows vx', vy' of Fs (the regressors of eq. 3 and the state coupling).
+    f2[0] = -th[1] * s[0] / s[2]
+    f2[1] = -th[3] * s[1] / s[2]
+    f2[2] = -th[4]
+    f2[3] = (2.0 * th[0] - th[6]) * s[3] / s[2]
+    f2[4] = 2.0 * X[7] * s[4] / s[2]
+    f2[5] = -X[4] * s[5] / s[2]
+    f2[7] = -X[5] * s[7] / s[2]
+    f2[8] = -X[6] * s[8] / s[2]
+    f2[10] = -X[7] * s[10] / s[2]
+    f2[11] = ux * s[11] / s[2]
+    f3[0] = -th[3] * s[0] / s[3]
+    f3[1] = -th[2] * s[1] / s[3]
+    f3[2] = -(th[6] + 2.0 * th[0]) * s[2] / s[3]
+    f3[3] = -th[5]
+    f3[4] = -2.0 * X[6] * s[4] / s[3]
+    f3[6] = -X[5] * s[6] / s[3]
+    f3[7] = -X[4] * s[7] / s[3]
+    f3[9] = -X[7] * s[9] / s[3]
+    f3[10] = -X[6] * s[10] / s[3]
+    f3[11] = uy * s[11] / s[3]
+    f412 = s[12] / s[4] if n == NE else 0.0  # row Omega of Fs: f412 e12
+    # M = rows 0-3 of Phi. Rows 0, 1 of Fs are c02 e2, c13 e3, so rows 0, 1 of Fs^2 are
+    # c02 f2, c13 f3; rows 2, 3 of Fs^2 combine f2, f3 and rows 0, 1, 4 of Fs.
+    for j in range(NE):
+        M[j] = hdt2 * c02 * f2[j]
+        M[NE + j] = hdt2 * c13 * f3[j]
+        g2 = f2[2] * f2[j] + f2[3] * f3[j]
+        g3 = f3[2] * f2[j] + f3[3] * f3[j]
+        M[2 * NE + j] = dt * f2[j] + hdt2 * g2
+        M[3 * NE + j] = dt * f3[j] + hdt2 * g3
+    M[0] += 1.0
+    M[2] += dt * c02
+    M[NE + 1] += 1.0
+    M[NE + 3] += dt * c13
+    M[2 * NE + 2] += 1.0 + hdt2 * f2[0] * c02
+    M[2 * NE + 3] += hdt2 * f2[1] * c13
+    M[2 * NE + 12] += hdt2 * f2[4] * f412
+    M[3 * NE + 2] += hdt2 * f3[0] * c02
+    M[3 * NE + 3] += 1.0 + hdt2 * f3[1] * c13
+    M[3 * NE + 12] += hdt2 * f3[4] * f412
+    # T = rows 0-4 of Phi C (row 4 of Phi is e4 + dt f412 e12).
+    for i in range(4):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc = acc + M[NE * i + k] * C[NE * k + j]
+            T[NE * i + j] = acc
+    for j in range(n):
+        T[4 * NE + j] = C[4 * NE + j] + dt * f412 * C[12 * NE + j]
+    # Rows 0-4 of Phi C Phi^T = T Phi^T on the upper triangle; the rest of C is unchanged.
+    for i in range(5):
+        for j in range(i, 4):
+            acc = 0.0
+            for k in range(n):
+                acc = acc + T[NE * i + k] * M[NE * j + k]
+            C[NE * i + j] = acc
+        C[NE * i + 4] = T[NE * i + 4] + dt * f412 * T[NE * i + 12]
+        for j in range(5, n):
+            C[NE * i + j] = T[NE * i + j]
+    # Fading memory (alpha >= 1 discounts old information) and the process noise; mirrored,
+    # so C stays exactly symmetric.
+    for i in range(n):
+        for j in range(i, n):
+            C[NE * i + j] = alpha * C[NE * i + j]
+        C[NE * i + i] = C[NE * i + i] + E.qdt[i]
+        for j in range(i + 1, n):
+            C[NE * j + i] = C[NE * i + j]
+
+
+cdef inline int ekf_check(const Params* P, const EkfParams* E, const double* X,
+                          const double* C) noexcept nogil:
+    cdef int i
+    for i in range(NS):
+        if not isfinite(X[i]):
+            return STATUS_NONFINITE
+    for i in range(E.n):
+        if not isfinite(C[(NE + 1) * i]):
+            return STATUS_NONFINITE
+    if (fabs(X[0]) > P.runaway or fabs(X[1]) > P.runaway
+            or fabs(X[4]) > P.runaway or fabs(X[5]) > P.runaway):
+        return STATUS_RUNAWAY
+    return STATUS_OK
+
+
+def simulate_ekf(const double[::1] p, const double[:, ::1] exo, const double[:, ::1] noise,
+                 double[::1] state, double[::1] cov, double[:, :] trace, int decimate):
+    """Advance the closed loop with the EKF observer by ``noise.shape[0]`` samples.
+
+    The same contract as :func:`simulate` (``docs/kernel.md``, section "EKF observer"), but
+    ``p`` has the EKF block appended (``NPE`` entries) and ``cov`` is the filter covariance,
+    ``n x n`` row-major in scaled coordinates (``n = p[E_N]``, 12 or 13), in place of Gamma.
+    ``state`` and ``cov`` are updated in place. Returns ``(status, steps_done,
+    kernel_seconds)``.
+    """
+    if p.shape[0] != NPE:
+        raise ValueError(f"p must have {NPE} entries, got {p.shape[0]}")
+    cdef Params P = fill_params(p[:NP])
+    cdef EkfParams E = fill_ekf(p)
+    if E.n != 12 and E.n != NE:
+        raise ValueError(f"the filter order p[{E_N}] must be 12 or 13, got {E.n}")
+    if state.shape[0] != NS or cov.shape[0] != E.n * E.n:
+        raise ValueError(f"state must have {NS} entries and cov {E.n * E.n}")
+    cdef Py_ssize_t n = noise.shape[0]
+    if P.sub < 1 or decimate < 1:
+        raise ValueError("sub-steps and decimation must be >= 1")
+    if exo.shape[0] != 2 * n * P.sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 2:
+        raise ValueError(f"exo must be ({2 * n * P.sub + 1}, 3) and noise ({n}, 2)")
+    cdef bint record = trace.shape[0] > 0
+    if record and (trace.shape[0] != (n + decimate - 1) // decimate or trace.shape[1] != NT):
+        raise ValueError(f"trace must be ({(n + decimate - 1) // decimate}, {NT}) or empty")
+
+    cdef double X[NS]
+    cdef double W[NS]
+    cdef double C[NE * NE]
+    cdef double ux, uy, zx, zy, alpha, t_start, t_end
+    cdef Py_ssize_t k, i, j, row = 0, steps = 0
+    cdef int status = STATUS_OK, s
+    cdef const double* e
+    for i in range(NS):
+        X[i] = state[i]
+    for i in range(NE * NE):
+        C[i] = 0.0
+    for i in range(E.n):
+        for j in range(E.n):
+            C[NE * i + j] = cov[E.n * i + j]
+
+    with nogil:
+        t_start = now()
+        for k in range(n):
+            e = &exo[2 * k * P.sub, 0]
+            # 0. The reading of this sample instant (after the ADC in sampled mode).
+            zx = (X[0] if P.meas_pos else X[2]) + noise[k, 0]
+            zy = (X[1] if P.meas_pos else X[3]) + noise[k, 1]
+            if P.sampled:
+                zx = quantize(zx, P.adc_lsb, P.adc_fs)
+                zy = quantize(zy, P.adc_lsb, P.adc_fs)
+            # 1. Measurement update of the mean and the covariance.
+            ekf_update(&E, X, zx, zy, C)
+            # 2. Sampled mode: the DAC gets the control computed from the updated estimate.
+            if P.sampled:
+                sample_control(&P, X, e[1], e[2])
+            control(&P, X, e[1], e[2], &ux, &uy)
+            if record and k % decimate == 0:
+                for i in range(16):
+                    trace[row, i] = X[i]
+                trace[row, 16] = ux
+                trace[row, 17] = uy
+                trace[row, 18] = zx
+                trace[row, 19] = zy
+                row += 1
+            # 3. Covariance to the next sample, Jacobian at the updated mean.
+            if E.fade_tau > 0.0:
+                alpha = E.alpha1 + (E.alpha0 - E.alpha1) * exp(-X[S_CLOCK] / E.fade_tau)
+            else:
+                alpha = E.alpha0
+            ekf_propagate(&P, &E, X, ux, uy, alpha, C)
+            # 4. Plant and mean together, continuous control from the mean (or the DAC's u).
+            for i in range(NS):
+                W[i] = X[i]
+            for s in range(P.sub):
+                e = &exo[2 * (k * P.sub + s), 0]
+                ekf_rk4(&P, &E, X, W, e, e + 3, e + 6)
+            X[S_CLOCK] = X[S_CLOCK] + P.dt
+            steps = k + 1
+            status = ekf_check(&P, &E, X, C)
+            if status != STATUS_OK:
+                break
+        t_end = now()
+
+    for i in range(NS):
+        state[i] = X[i]
+    for i in range(E.n):
+        for j in range(E.n):
+            cov[E.n * i + j] = C[NE * i + j]
+    return status, steps, t_end - t_start

@@ -35,8 +35,7 @@ E_R = NP + 27  # 2 measurement-noise variances per sample (m^2/s^2, or m^2)
 E_ALPHA = NP + 29  # fading factor per sample at t = 0 (>= 1)
 E_ALPHA_END = NP + 30  # fading factor per sample for t >> E_FADE_TAU
 E_FADE_TAU = NP + 31  # time constant from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA throughout
-E_HOLD = NP + 32  # start-up hold (s): no process noise on the rate (and its derivative) before
-NPE = NP + 33
+NPE = NP + 32
 
 # State vector.
 NS = 71

@@ -208,7 +208,15 @@ def run(
     dt = 1.0 / fs
     n_total = int(round(sim.duration * fs))
     w0 = 2 * math.pi * sc.controller.w0_hz
-    p, state, gamma = kernel_inputs(sc)
+    if sc.observer.kind == "ekf":
+        from .ekf import ekf_kernel_inputs
+
+        # Same state layout for what the controller reads; "gamma" is the EKF's covariance.
+        p, state, gamma = ekf_kernel_inputs(sc)
+        step = _core.simulate_ekf
+    else:
+        p, state, gamma = kernel_inputs(sc)
+        step = _core.simulate
     rng = noise_stream(sc.seed if seed is None else seed)
     changes = _breakpoints(sc, n_total)
     varying = sorted({ev.parameter for ev in sc.plant.events} | {d.parameter for d in sc.plant.drift})
@@ -248,7 +256,7 @@ def run(
         exo = exogenous(sc, k0, n)
         noise = draw_noise(rng, sc.noise.sigma, n)
         trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
-        status_code, done, secs = _core.simulate(p, exo, noise, state, gamma, trace, 1)
+        status_code, done, secs = step(p, exo, noise, state, gamma, trace, 1)
         kernel_seconds += secs
         # One signal per row, contiguous: every step below reads whole rows.
         tr = trace[:done].T

@@ -1,0 +1,124 @@
+"""Time the EKF kernel (``gyrocli._core.simulate_ekf``) on the paper's case.
+
+Usage::
+
+    python benchmarks/bench_ekf.py [--steps N] [--repeats R] [--ref-steps N]
+
+Runs ``configs/paper.yaml`` with ``observer.kind: ekf`` (its default settings) for ``--steps``
+samples, once without a trace and once recording every sample, for the 13-state filter (the
+default) and the 12-state one, best of ``--repeats`` by the kernel's own clock; the
+Lyapunov kernel (``_core.simulate``) on the same samples for comparison; and the plain-NumPy
+reference (``tests/reference_ekf.py``) on ``--ref-steps`` samples. The target of issue 5 is
+at most 1000 ns per step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "configs" / "paper.yaml"
+REFERENCE = ROOT / "tests" / "reference_ekf.py"
+
+
+def load_reference():
+    """Import ``tests/reference_ekf.py`` by path (``tests`` is not a package)."""
+    spec = importlib.util.spec_from_file_location("reference_ekf", REFERENCE)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def inputs(n, overrides):
+    """EKF and Lyapunov kernel inputs for the first ``n`` samples of the paper's case.
+
+    Parameters
+    ----------
+    n : int
+        Samples.
+    overrides : dict
+        Dotted scenario overrides on top of ``observer.kind: ekf``.
+
+    Returns
+    -------
+    ekf, lyapunov : tuple
+        ``(p, exo, noise, state, cov)`` and ``(p, exo, noise, state, gamma)``.
+    """
+    from gyrocli import signals
+    from gyrocli.config import load_scenario
+    from gyrocli.ekf import ekf_kernel_inputs
+    from gyrocli.simulate import kernel_inputs
+
+    sc = load_scenario(PAPER, {"observer.kind": "ekf", **overrides})[0]
+    exo = signals.exogenous(sc, 0, n)
+    noise = signals.draw_noise(np.random.default_rng(sc.seed), sc.noise.sigma, n)
+    p, state, cov = ekf_kernel_inputs(sc)
+    pl, statel, gamma = kernel_inputs(sc)
+    return (p, exo, noise, state, cov), (pl, exo, noise, statel, gamma)
+
+
+def best_of(fn, args, record, repeats, nt):
+    """Best kernel time over ``repeats`` runs on fresh copies; returns (seconds, status, steps)."""
+    p, exo, noise, state0, carried0 = args
+    best = math.inf
+    for _ in range(repeats):
+        trace = np.empty((noise.shape[0] if record else 0, nt), order="F")
+        status, steps, seconds = fn(p, exo, noise, state0.copy(), carried0.copy(), trace, 1)
+        best = min(best, seconds)
+    return best, status, steps
+
+
+def main(argv=None):
+    """Run the benchmark and print the table.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Command-line arguments (default ``sys.argv[1:]``).
+    """
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=200_000, help="samples per kernel run")
+    ap.add_argument("--repeats", type=int, default=5, help="best of this many runs")
+    ap.add_argument("--ref-steps", type=int, default=300, help="samples for the NumPy reference")
+    args = ap.parse_args(argv)
+
+    from gyrocli import _core
+    from gyrocli import _layout as L
+
+    rows = []
+    for label, overrides in (("EKF 13-state", {}),
+                             ("EKF 12-state", {"observer.ekf.rate_derivative": False})):
+        ekf, lyap = inputs(args.steps, overrides)
+        for record in (False, True):
+            secs, status, steps = best_of(_core.simulate_ekf, ekf, record, args.repeats, L.NT)
+            rows.append((f"{label}, {'full trace' if record else 'no trace'}", secs, status, steps))
+    for record in (False, True):
+        secs, status, steps = best_of(_core.simulate, lyap, record, args.repeats, L.NT)
+        rows.append((f"Lyapunov, {'full trace' if record else 'no trace'}", secs, status, steps))
+
+    ref = load_reference()
+    p, exo, noise, state, cov = inputs(args.ref_steps, {})[0]
+    t0 = time.perf_counter()
+    status, steps, _ = ref.reference_simulate_ekf(p, exo, noise, state.copy(), cov.copy())
+    rows.append(("NumPy reference", time.perf_counter() - t0, status, steps))
+
+    print(f"paper case, {args.steps} samples, best of {args.repeats} (reference: one run of "
+          f"{args.ref_steps})")
+    print(f"{'implementation':<28} {'ns/step':>10} {'status':>7} {'steps':>8}")
+    for label, secs, status, steps in rows:
+        print(f"{label:<28} {1e9 * secs / steps:10.1f} {status:7d} {steps:8d}")
+    ekf_ns = 1e9 * rows[0][1] / rows[0][3]
+    print(f"EKF 13-state, no trace: {ekf_ns:.0f} ns/step "
+          f"({'within' if ekf_ns <= 1000 else 'above'} the 1000 ns target)")
+
+
+if __name__ == "__main__":
+    main()

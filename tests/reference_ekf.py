@@ -1,0 +1,240 @@
+"""Plain-NumPy reference of the EKF observer (``docs/kernel.md``, section "EKF observer").
+
+Written from the specification, independently of ``gyrocli/_core.pyx``: dense matrices
+throughout (the Jacobian as a full 13 x 13 matrix, Phi = I + F dt + F @ F dt^2 / 2, the
+Joseph form as matrix products), where the kernel writes out only the nonzero blocks. It is
+slow (~0.1 ms a sample) and meant for a few hundred samples in ``tests/test_ekf.py``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gyrocli import _layout as lay
+
+NE = 13
+
+
+class Setup:
+    """The entries of ``p`` the filter and the loop read, by name."""
+
+    def __init__(self, p: np.ndarray) -> None:
+        if p.shape != (lay.NPE,):
+            raise ValueError(f"p must have {lay.NPE} entries")
+        self.m, self.kxx, self.kyy, self.kxy, self.dxx, self.dyy, self.dxy = p[:7]
+        self.w0sq = p[lay.P_W0SQ]
+        self.w0 = math.sqrt(self.w0sq)
+        self.meas_pos = p[lay.P_MEAS_POS] != 0
+        self.dt = p[lay.P_DT]
+        self.sub = int(p[lay.P_SUB])
+        self.h = self.dt / self.sub
+        self.runaway = p[lay.P_RUNAWAY]
+        self.use_true = p[lay.P_USE_TRUE] != 0
+        self.centrifugal = p[lay.P_CENTRIFUGAL] != 0
+        self.angacc = p[lay.P_ANGACC] != 0
+        self.sampled = p[lay.P_SAMPLED] != 0
+        self.delay = int(p[lay.P_DELAY])
+        self.predict = p[lay.P_PREDICT] != 0
+        self.sinc = p[lay.P_SINC] != 0
+        self.dac = (p[lay.P_DAC_LSB], p[lay.P_DAC_FS])
+        self.adc = (p[lay.P_ADC_LSB], p[lay.P_ADC_FS])
+        self.n = int(p[lay.E_N])
+        self.scale = p[lay.E_S:lay.E_S + NE].copy()
+        self.q = p[lay.E_Q:lay.E_Q + NE].copy()
+        self.r = p[lay.E_R:lay.E_R + 2].copy()
+        self.alpha0, self.alpha1, self.fade_tau = p[lay.E_ALPHA], p[lay.E_ALPHA_END], p[lay.E_FADE_TAU]
+        # The measured filter states: x, y (position) or vx, vy (velocity).
+        self.meas = (0, 1) if self.meas_pos else (2, 3)
+
+
+def feedback(est: np.ndarray, th: np.ndarray, s: Setup) -> np.ndarray:
+    """Eq. 5 without beta on the estimate ``est = [x, y, vx, vy]``."""
+    pos, vel = est[0:2], est[2:4]
+    if s.use_true:
+        K = np.array([[s.kxx, s.kxy], [s.kxy, s.kyy]])
+        D = np.array([[s.dxx, s.dxy], [s.dxy, s.dyy]])
+        return D @ vel + K @ pos - s.m * s.w0sq * pos
+    Km = np.array([[th[1], th[3]], [th[3], th[2]]])
+    Dm = np.array([[th[4], th[6]], [th[6], th[5]]])
+    return (Dm @ vel + Km @ pos - s.w0sq * pos) / th[7]
+
+
+def control(X: np.ndarray, s: Setup, bx: float, by: float) -> np.ndarray:
+    """What the actuators apply now: eq. 5 on the estimate, or the DAC's held value."""
+    if s.sampled:
+        return X[lay.S_UHELD].copy()
+    return feedback(X[4:8], X[8:16], s) + np.array([bx, by])
+
+
+def quantize(v: np.ndarray, lsb: float, fs: float) -> np.ndarray:
+    """A converter of step ``lsb`` over +-``fs`` (``lsb`` 0: ideal)."""
+    if lsb <= 0:
+        return v
+    return lsb * np.floor(np.clip(v, -fs, fs) / lsb + 0.5)
+
+
+def sample_control(X: np.ndarray, s: Setup, bx: float, by: float) -> None:
+    """Sampled mode: the control of this instant through prediction, sinc, DAC and delay."""
+    est = X[4:8].copy()
+    if s.predict:
+        tau = (s.delay + 0.5) * s.dt
+        c, sn = math.cos(s.w0 * tau), math.sin(s.w0 * tau)
+        pos, vel = est[0:2].copy(), est[2:4].copy()
+        est[0:2] = pos * c + vel / s.w0 * sn
+        est[2:4] = -pos * s.w0 * sn + vel * c
+    fb = feedback(est, X[8:16], s)
+    if s.sinc:
+        g = 0.5 * s.w0 * s.dt
+        fb = fb / (math.sin(g) / g)
+    u = quantize(fb + np.array([bx, by]), *s.dac)
+    if s.delay == 0:
+        X[lay.S_UHELD] = u
+        return
+    line = X[lay.S_UBUF].reshape(-1, 2)
+    X[lay.S_UHELD] = line[0]
+    line[: s.delay - 1] = line[1: s.delay].copy()
+    line[s.delay - 1] = u
+    X[lay.S_UBUF] = line.ravel()
+
+
+def derivative(X: np.ndarray, s: Setup, om: float, omdot: float, bx: float, by: float) -> np.ndarray:
+    """d/dt of the full state between samples: the plant, the filter's model of it (eq. 3
+    without innovation), Omega-hat' = Omega'-hat in the 13-state filter; the rest constant."""
+    d = np.zeros(lay.NS)
+    u = control(X, s, bx, by)
+    pos, vel = X[0:2], X[2:4]
+    K = np.array([[s.kxx, s.kxy], [s.kxy, s.kyy]])
+    D = np.array([[s.dxx, s.dxy], [s.dxy, s.dyy]])
+    cor = 2.0 * om * np.array([vel[1], -vel[0]])
+    acc = (u - D @ vel - K @ pos) / s.m + cor
+    if s.centrifugal:
+        acc = acc + om * om * pos
+    if s.angacc:
+        acc = acc + omdot * np.array([pos[1], -pos[0]])
+    d[0:2], d[2:4] = vel, acc
+    th = X[8:16]
+    hp, hv = X[4:6], X[6:8]
+    Km = np.array([[th[1], th[3]], [th[3], th[2]]])
+    Dm = np.array([[th[4], th[6]], [th[6], th[5]]])
+    d[4:6] = hv
+    d[6:8] = -Km @ hp - Dm @ hv + 2.0 * th[0] * np.array([hv[1], -hv[0]]) + th[7] * u
+    if s.n == NE:
+        d[8] = X[lay.S_OMDOT]
+    return d
+
+
+def rk4_substep(X: np.ndarray, s: Setup, rows: np.ndarray) -> np.ndarray:
+    """One RK4 sub-step of ``derivative`` over exo rows [start, middle, end]."""
+    om = rows[:, 0]
+    h = s.h
+    omdot = ((-3 * om[0] + 4 * om[1] - om[2]) / h, (om[2] - om[0]) / h,
+             (om[0] - 4 * om[1] + 3 * om[2]) / h)
+    k1 = derivative(X, s, om[0], omdot[0], *rows[0, 1:])
+    k2 = derivative(X + 0.5 * h * k1, s, om[1], omdot[1], *rows[1, 1:])
+    k3 = derivative(X + 0.5 * h * k2, s, om[1], omdot[1], *rows[1, 1:])
+    k4 = derivative(X + h * k3, s, om[2], omdot[2], *rows[2, 1:])
+    return X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def jacobian(X: np.ndarray, u: np.ndarray, s: Setup) -> np.ndarray:
+    """Jacobian of the filter's model (SI units) in the 13 filter states, u held known."""
+    th = X[8:16]
+    xh, yh, vx, vy = X[4:8]
+    F = np.zeros((NE, NE))
+    F[0, 2] = F[1, 3] = 1.0
+    # d(vx')/d[x, y, vx, vy, Omega, kxx/m, kyy/m, kxy/m, dxx/m, dyy/m, dxy/m, 1/m]
+    F[2, :12] = [-th[1], -th[3], -th[4], 2 * th[0] - th[6], 2 * vy, -xh, 0.0, -yh, -vx, 0.0, -vy, u[0]]
+    F[3, :12] = [-th[3], -th[2], -th[6] - 2 * th[0], -th[5], -2 * vx, 0.0, -yh, -xh, 0.0, -vy, -vx, u[1]]
+    if s.n == NE:
+        F[4, 12] = 1.0  # Omega' is the 13th state
+    return F
+
+
+def ekf_update(X: np.ndarray, C: np.ndarray, z: np.ndarray, s: Setup) -> np.ndarray:
+    """Measurement update in scaled coordinates, Joseph form; returns the new covariance."""
+    n = s.n
+    S = np.diag(s.scale[:n])
+    H = np.zeros((2, n))
+    H[0, s.meas[0]] = H[1, s.meas[1]] = 1.0
+    R = np.diag(s.r / s.scale[list(s.meas)] ** 2)
+    mean = X[4:4 + n] / s.scale[:n]
+    innov = z / s.scale[list(s.meas)] - H @ mean
+    K = C @ H.T @ np.linalg.inv(H @ C @ H.T + R)
+    X[4:4 + n] = S @ (mean + K @ innov)
+    A = np.eye(n) - K @ H
+    return A @ C @ A.T + K @ R @ K.T
+
+
+def ekf_propagate(X: np.ndarray, C: np.ndarray, u: np.ndarray, s: Setup) -> np.ndarray:
+    """alpha Phi C Phi^T + Q dt, Phi = I + Fs dt + Fs^2 dt^2 / 2 (Fs = S^-1 F S)."""
+    n = s.n
+    F = jacobian(X, u, s)[:n, :n]
+    S = np.diag(s.scale[:n])
+    Fs = np.linalg.inv(S) @ F @ S
+    Phi = np.eye(n) + Fs * s.dt + Fs @ Fs * (s.dt**2 / 2)
+    if s.fade_tau > 0:
+        alpha = s.alpha1 + (s.alpha0 - s.alpha1) * math.exp(-X[lay.S_CLOCK] / s.fade_tau)
+    else:
+        alpha = s.alpha0
+    return alpha * Phi @ C @ Phi.T + np.diag(s.q[:n] * s.dt)
+
+
+def reference_simulate_ekf(p, exo, noise, state, cov, decimate=1):
+    """Advance the EKF loop; the kernel's ``simulate_ekf`` contract, in NumPy.
+
+    Parameters
+    ----------
+    p : numpy.ndarray
+        ``NPE`` entries.
+    exo, noise : numpy.ndarray
+        As for the kernel: ``(2 n sub + 1, 3)`` and ``(n, 2)``.
+    state : numpy.ndarray
+        ``NS`` entries, updated in place.
+    cov : numpy.ndarray
+        ``n_f * n_f`` entries (filter order ``n_f``), updated in place.
+    decimate : int, optional
+        Trace every this many samples.
+
+    Returns
+    -------
+    status : int
+    steps_done : int
+    trace : numpy.ndarray
+        ``(ceil(n / decimate), NT)``, NaN after a stop.
+    """
+    s = Setup(np.asarray(p, dtype=float))
+    n_f = s.n
+    X = state.copy()
+    C = cov.reshape(n_f, n_f).copy()
+    n = noise.shape[0]
+    trace = np.full(((n + decimate - 1) // decimate, lay.NT), np.nan)
+    status, steps = lay.STATUS_OK, 0
+    for k in range(n):
+        row0 = exo[2 * k * s.sub]
+        idx = (0, 1) if s.meas_pos else (2, 3)
+        z = X[list(idx)] + noise[k]
+        if s.sampled:
+            z = quantize(z, *s.adc)
+        C = ekf_update(X, C, z, s)
+        if s.sampled:
+            sample_control(X, s, row0[1], row0[2])
+        u = control(X, s, row0[1], row0[2])
+        if k % decimate == 0:
+            trace[k // decimate] = np.r_[X[0:16], u, z]
+        C = ekf_propagate(X, C, u, s)
+        for i in range(s.sub):
+            a = 2 * (k * s.sub + i)
+            X = rk4_substep(X, s, exo[a:a + 3])
+        X[lay.S_CLOCK] += s.dt
+        steps = k + 1
+        if not (np.all(np.isfinite(X)) and np.all(np.isfinite(np.diag(C)))):
+            status = lay.STATUS_NONFINITE
+        elif max(abs(X[0]), abs(X[1]), abs(X[4]), abs(X[5])) > s.runaway:
+            status = lay.STATUS_RUNAWAY
+        if status != lay.STATUS_OK:
+            break
+    state[:] = X
+    cov[:] = C.ravel()
+    return status, steps, trace
