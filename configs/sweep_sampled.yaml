@@ -8,6 +8,7 @@ description: Sampled (DAC zero-order hold) mode, sample rate x DAC bits x compen
 base: paper.yaml
 set:
   simulation.mode: sampled
+  noise.reference_rate_hz: 200000.0   # the sensor's noise density is fixed, not its per-sample sigma
   simulation.dac_full_scale_n: 5.0e-5
 grid:
   simulation.sample_rate: [50000.0, 100000.0, 200000.0, 500000.0, 1000000.0]

@@ -126,6 +126,17 @@ class Noise(_Block):
     sigma: NonNegative = Field(
         2.0e-5, description="white measurement noise std per sample (m/s, or m for position)"
     )
+    reference_rate_hz: Positive | None = Field(
+        None,
+        description="if set, sigma holds at this sample rate and scales as sqrt(sample_rate / it): "
+        "a sensor of fixed noise density, for sweeps of the sample rate",
+    )
+
+    def per_sample(self, sample_rate: float) -> float:
+        """The noise std of one sample at this sample rate."""
+        if self.reference_rate_hz is None:
+            return self.sigma
+        return self.sigma * math.sqrt(sample_rate / self.reference_rate_hz)
 
 
 class _RateBase(_Block):

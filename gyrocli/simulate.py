@@ -91,7 +91,11 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
         # With the filtered direction Gamma is a Kalman covariance: W = 1/(sigma^2 dt).
         # A quieter sensor must not make the law more aggressive than it was tuned for:
         # the assumed noise never drops below observer.min_assumed_sigma.
-        sigma = ob.assumed_sigma or max(scenario.noise.sigma, ob.min_assumed_sigma)
+        noise = scenario.noise
+        floor = ob.min_assumed_sigma
+        if noise.reference_rate_hz is not None:  # the floor is a noise density too
+            floor *= math.sqrt(sim.sample_rate / noise.reference_rate_hz)
+        sigma = ob.assumed_sigma or max(noise.per_sample(sim.sample_rate), floor)
         p[L.P_WX] = p[L.P_WY] = 1.0 / (sigma * sigma / sim.sample_rate)
     p[L.P_GAIN_LS] = float(ob.gain_law == "least_squares")
     p[L.P_FILTERED] = float(ob.update != "paper" or position)
@@ -254,7 +258,7 @@ def run(
         true_phys = plant_at(sc.plant.base(), sc.plant.events, sc.plant.drift, k0 * dt)
         p[[L.P_M, L.P_KXX, L.P_KYY, L.P_KXY, L.P_DXX, L.P_DYY, L.P_DXY]] = [true_phys[k] for k in PARAMETERS]
         exo = exogenous(sc, k0, n)
-        noise = draw_noise(rng, sc.noise.sigma, n)
+        noise = draw_noise(rng, sc.noise.per_sample(fs), n)
         trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
         status_code, done, secs = step(p, exo, noise, state, gamma, trace, 1)
         kernel_seconds += secs
