@@ -531,7 +531,11 @@ def _process_pool(tasks: list[dict], workers: int) -> Iterator[dict]:
         ctx.set_forkserver_preload(["gyrocli.sweep", "gyrocli.simulate", "gyrocli.store"])
     else:
         ctx = multiprocessing.get_context("spawn")
-    with _environ(SINGLE_THREADED):  # inherited by the server or the processes started here
+    # The server is started as `python -c ...`, which would put the current folder first on
+    # its sys.path (Python 3.11's forkserver ignores the parent's): run from a source checkout,
+    # it would import the uncompiled source tree instead of the installed package.
+    env = {**SINGLE_THREADED, "PYTHONSAFEPATH": "1"}
+    with _environ(env):  # inherited by the server or the processes started here
         pool = ProcessPoolExecutor(
             max_workers=min(workers, len(tasks)), mp_context=ctx, initializer=_ignore_sigint
         )
