@@ -198,6 +198,23 @@ cdef inline void error_filter(const Params* P, const double* th, const double* e
                - 2.0 * th[0] * eps[2] - P.g2y * outy[0] + fy)
 
 
+cdef inline void plant(const Params* P, const double* X, double om, double omdot, double ux,
+                       double uy, double* dX) noexcept nogil:
+    # The true plant in the rotating frame (eq. 1), with the terms the paper leaves out.
+    dX[0] = X[2]
+    dX[1] = X[3]
+    dX[2] = (ux - P.dxx * X[2] - P.dxy * X[3] - P.kxx * X[0] - P.kxy * X[1]) / P.m \
+        + 2.0 * om * X[3]
+    dX[3] = (uy - P.dxy * X[2] - P.dyy * X[3] - P.kxy * X[0] - P.kyy * X[1]) / P.m \
+        - 2.0 * om * X[2]
+    if P.centrifugal:
+        dX[2] = dX[2] + om * om * X[0]
+        dX[3] = dX[3] + om * om * X[1]
+    if P.angacc:
+        dX[2] = dX[2] + omdot * X[1]
+        dX[3] = dX[3] - omdot * X[0]
+
+
 cdef inline void rhs(const Params* P, const double* X, double om, double omdot, double bx,
                      double by, double nx, double ny, const double* G,
                      double* dX) noexcept nogil:
@@ -212,19 +229,7 @@ cdef inline void rhs(const Params* P, const double* X, double om, double omdot, 
 
     control(P, X, bx, by, &ux, &uy)
 
-    # Plant, rotating frame (eq. 1).
-    dX[0] = X[2]
-    dX[1] = X[3]
-    dX[2] = (ux - P.dxx * X[2] - P.dxy * X[3] - P.kxx * X[0] - P.kxy * X[1]) / P.m \
-        + 2.0 * om * X[3]
-    dX[3] = (uy - P.dxy * X[2] - P.dyy * X[3] - P.kxy * X[0] - P.kyy * X[1]) / P.m \
-        - 2.0 * om * X[2]
-    if P.centrifugal:
-        dX[2] = dX[2] + om * om * X[0]
-        dX[3] = dX[3] + om * om * X[1]
-    if P.angacc:
-        dX[2] = dX[2] + omdot * X[1]
-        dX[3] = dX[3] - omdot * X[0]
+    plant(P, X, om, omdot, ux, uy, dX)
 
     # Innovation: measured minus estimated velocity (or position), noise held per sample. In
     # sampled mode (nx, ny) is the innovation of the sample instant, held like the ADC reading.
@@ -518,18 +523,7 @@ cdef inline void ekf_rhs(const Params* P, const EkfParams* E, const double* W, d
     cdef const double* th = W + 8
     cdef double ux, uy
     control(P, W, bx, by, &ux, &uy)
-    dY[0] = W[2]
-    dY[1] = W[3]
-    dY[2] = (ux - P.dxx * W[2] - P.dxy * W[3] - P.kxx * W[0] - P.kxy * W[1]) / P.m \
-        + 2.0 * om * W[3]
-    dY[3] = (uy - P.dxy * W[2] - P.dyy * W[3] - P.kxy * W[0] - P.kyy * W[1]) / P.m \
-        - 2.0 * om * W[2]
-    if P.centrifugal:
-        dY[2] = dY[2] + om * om * W[0]
-        dY[3] = dY[3] + om * om * W[1]
-    if P.angacc:
-        dY[2] = dY[2] + omdot * W[1]
-        dY[3] = dY[3] - omdot * W[0]
+    plant(P, W, om, omdot, ux, uy, dY)
     dY[4] = W[6]
     dY[5] = W[7]
     dY[6] = (-th[1] * W[4] - th[3] * W[5] - th[4] * W[6] - th[6] * W[7]
