@@ -261,10 +261,12 @@ class Observer(_Block):
         0.1, description="time constant of the fading of the process noise on all but omega (s); 0: constant"
     )
     assumed_sigma: Positive | None = Field(
-        None, description="noise std the least-squares weight assumes (m/s); default max(noise.sigma, min_assumed_sigma)"
+        None,
+        description="noise std the least-squares weight assumes (m/s); default: noise.sigma, floored",
     )
     min_assumed_sigma: Positive = Field(
-        2.0e-5, description="floor of the noise std the least-squares weight assumes (m/s, or m)")
+        2.0e-5, description="floor of the noise std the least-squares weight assumes (m/s, or m)"
+    )
     omega_scale: Positive = Field(1.0, description="scale of the rate in the scaled coordinates (rad/s)")
     adapt: list[THETA_KEYS] = Field(
         default_factory=lambda: ["omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m"],
@@ -524,16 +526,21 @@ def load_scenario(path: str | Path, overrides: dict[str, Any] | None = None) -> 
     """
     path = Path(path)
     raw = apply_overrides(read_yaml(path), overrides or {})
-    scenario = build_scenario(raw, str(path))
     base = path.resolve().parent
+    return resolve_scenario(raw, base, str(path)), base
+
+
+def resolve_scenario(raw: dict, base_dir: Path, source: str) -> Scenario:
+    """Validate a raw scenario whose relative paths (the rate table) are relative to base_dir."""
+    scenario = build_scenario(raw, source)
     if isinstance(scenario.rate, RateTable):
         table = Path(scenario.rate.file)
-        table = table if table.is_absolute() else base / table
+        table = table if table.is_absolute() else base_dir / table
         if not table.is_file():
-            raise ScenarioError(f"rate.file: {table}: no such file")
+            raise ScenarioError(f"{source}: rate.file: {table}: no such file")
         # The stored scenario must stand alone, so the table path is made absolute.
         scenario.rate.file = str(table)
-    return scenario, base
+    return scenario
 
 
 def scenario_yaml(scenario: Scenario) -> str:

@@ -61,12 +61,11 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from . import __version__
 from .config import (
-    RateTable,
-    Scenario,
     ScenarioError,
     apply_overrides,
     build_scenario,
     read_yaml,
+    resolve_scenario,
     scenario_yaml,
 )
 from .metrics import flatten
@@ -367,18 +366,6 @@ def _text(value: Any) -> str:
     return str(value)
 
 
-def _resolve(raw: dict, base_dir: Path, source: str) -> Scenario:
-    """Validate a raw scenario as ``load_scenario`` does (a rate table made absolute)."""
-    sc = build_scenario(raw, source)
-    if isinstance(sc.rate, RateTable):
-        table = Path(sc.rate.file)
-        table = table if table.is_absolute() else base_dir / table
-        if not table.is_file():
-            raise ScenarioError(f"{source}: rate.file: {table}: no such file")
-        sc.rate.file = str(table)
-    return sc
-
-
 def load_sweep(path: str | Path) -> Sweep:
     """Read, validate and expand a sweep file.
 
@@ -409,14 +396,14 @@ def load_sweep(path: str | Path) -> Sweep:
         raise ScenarioError(f"{path}: base: {base}: no such file")
     base_raw = read_yaml(base)
     base_dir = base.resolve().parent
-    _resolve(base_raw, base_dir, f"{path}: base {spec.base}")
+    resolve_scenario(base_raw, base_dir, f"{path}: base {spec.base}")
     # Sweeps store metrics only unless the sweep's own `set` asks for traces.
     fixed = apply_overrides(base_raw, {"output.traces": False})
     try:
         fixed = apply_overrides(fixed, spec.set_)
     except ScenarioError as exc:
         raise ScenarioError(f"{path}: set.{exc}") from None
-    nominal_set = _resolve(fixed, base_dir, f"{path}: set")
+    nominal_set = resolve_scenario(fixed, base_dir, f"{path}: set")
 
     if spec.seeds is None:
         seeds = [nominal_set.seed]
@@ -434,7 +421,7 @@ def load_sweep(path: str | Path) -> Sweep:
             raw_pt = apply_overrides(fixed, point)
         except ScenarioError as exc:
             raise ScenarioError(f"{path}: grid.{exc}") from None
-        nominal = _resolve(raw_pt, base_dir, where).model_dump(mode="json")
+        nominal = resolve_scenario(raw_pt, base_dir, where).model_dump(mode="json")
         for key in spec.random:
             value = _get(nominal, key)
             if value is _MISSING:
@@ -449,7 +436,7 @@ def load_sweep(path: str | Path) -> Sweep:
                 for key, d in spec.random.items()
             }
             source = f"{path}: seed {seed}, {_label({**point, **draws})}" if draws else where
-            sc = _resolve(apply_overrides(raw_pt, {**draws, "seed": seed}), base_dir, source)
+            sc = resolve_scenario(apply_overrides(raw_pt, {**draws, "seed": seed}), base_dir, source)
             runs.append(
                 RunSpec(
                     index=len(runs),

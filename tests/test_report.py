@@ -15,6 +15,8 @@ from typer.testing import CliRunner
 
 pytest.importorskip("matplotlib")
 
+from conftest import SHORT  # 50 ms of the paper's case, every window inside it
+
 from gyrocli import figures, report, store
 from gyrocli.cli import app
 from gyrocli.config import ScenarioError, load_scenario
@@ -22,14 +24,6 @@ from gyrocli.metrics import flatten
 from gyrocli.simulate import run
 
 PAPER = Path(__file__).resolve().parent.parent / "configs" / "paper.yaml"
-# 50 ms of the paper's case with every metric window inside it.
-SHORT = {
-    "simulation.duration": 0.05,
-    "rate.start_s": 0.01,
-    "metrics.angle_window": [0.02, 0.05],
-    "metrics.param_window": [0.03, 0.05],
-    "metrics.state_window": [0.005, 0.01],
-}
 RUN_FIGS = ("fig06_states", "fig07_parameters", "fig08_orbit", "fig09_spectrum", "fig10_angle")
 
 

@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 import pytest
 import yaml
+from conftest import SHORT  # 50 ms of the paper's case, every window inside it
 from typer.testing import CliRunner
 
 from gyrocli.cli import app
@@ -44,15 +45,6 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "configs" / "paper.yaml"
 BAD = Path(__file__).resolve().parent / "data" / "bad_sweep"
 TIMING = ("wall_seconds", "kernel_seconds", "output")
-
-# 50 ms of the paper's case (as tests/conftest.py's SHORT), windows inside it.
-SHORT = {
-    "simulation.duration": 0.05,
-    "rate.start_s": 0.01,
-    "metrics.angle_window": [0.02, 0.05],
-    "metrics.param_window": [0.03, 0.05],
-    "metrics.state_window": [0.005, 0.01],
-}
 
 
 def write_sweep(folder: Path, name: str = "sweep", **body) -> Path:
