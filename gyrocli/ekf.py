@@ -148,7 +148,8 @@ def ekf_kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.nd
     mask = np.r_[1.0, 1.0, 1.0, 1.0, adapt, adapt[0]]  # Omega' adapts with Omega
     std, q = std * mask, q * mask
     p[L.E_Q:L.E_Q + 13] = q / scale**2
-    sigma = st.r if st.r is not None else R_FACTOR * max(sc.noise.per_sample(sc.simulation.sample_rate), 1e-12)
+    per_sample = sc.noise.per_sample(sc.simulation.sample_rate)
+    sigma = st.r if st.r is not None else R_FACTOR * max(per_sample, 1e-12)
     p[L.E_R] = p[L.E_R + 1] = sigma * sigma
     p[L.E_ALPHA] = _fading_factor(st.fading_memory_s, dt)
     p[L.E_ALPHA_END] = _fading_factor(st.fading_memory_end_s, dt)
