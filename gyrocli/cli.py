@@ -83,6 +83,26 @@ def validate(
     typer.echo(scenario_yaml(sc), nl=False)
 
 
+def _simulate(sc, show: bool, steps: int):
+    """Run the scenario, with a progress bar on long runs in a terminal."""
+    from .simulate import run as simulate_run
+
+    if not show:
+        return simulate_run(sc)
+    from rich.progress import BarColumn, Progress, TimeRemainingColumn
+
+    with Progress(
+        "[progress.description]{task.description}",
+        BarColumn(),
+        "[progress.percentage]{task.percentage:>3.0f}%",
+        TimeRemainingColumn(),
+        console=err_console,
+        transient=True,
+    ) as bar:
+        task = bar.add_task(f"simulating {steps:,} steps", total=1.0)
+        return simulate_run(sc, progress=lambda f: bar.update(task, completed=f))
+
+
 @app.command()
 def run(
     scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
@@ -94,7 +114,6 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as one JSON object.")] = False,
 ) -> None:
     """Run one scenario: HDF5 traces and the paper's metrics."""
-    from .simulate import run as simulate_run
     from .store import write_run
 
     try:
@@ -108,21 +127,10 @@ def run(
 
     steps = int(round(sc.simulation.duration * sc.simulation.sample_rate))
     show = not as_json and steps > 1_000_000 and err_console.is_terminal
-    if show:
-        from rich.progress import BarColumn, Progress, TimeRemainingColumn
-
-        with Progress(
-            "[progress.description]{task.description}",
-            BarColumn(),
-            "[progress.percentage]{task.percentage:>3.0f}%",
-            TimeRemainingColumn(),
-            console=err_console,
-            transient=True,
-        ) as bar:
-            task = bar.add_task(f"simulating {steps:,} steps", total=1.0)
-            result = simulate_run(sc, progress=lambda f: bar.update(task, completed=f))
-    else:
-        result = simulate_run(sc)
+    try:
+        result = _simulate(sc, show, steps)
+    except ScenarioError as exc:  # bad input only the run itself can see
+        fail(str(exc))
     try:
         write_run(out, result)
     except OSError as exc:

@@ -540,6 +540,9 @@ def resolve_scenario(raw: dict, base_dir: Path, source: str) -> Scenario:
             raise ScenarioError(f"{source}: rate.file: {table}: no such file")
         # The stored scenario must stand alone, so the table path is made absolute.
         scenario.rate.file = str(table)
+        from .signals import load_rate_table  # signals imports this module
+
+        load_rate_table(scenario.rate.file)  # a malformed table is bad input now, not mid-run
     return scenario
 
 

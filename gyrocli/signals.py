@@ -70,7 +70,7 @@ def load_rate_table(path: str) -> tuple[np.ndarray, np.ndarray]:
             lines = lines[1:]
         data = np.loadtxt(lines, delimiter=",", ndmin=2)
     except (OSError, ValueError) as exc:
-        raise ScenarioError(f"rate.file: {path}: not a two-column CSV of numbers ({exc})") from None
+        raise ScenarioError(f"rate.file: {path}: not a two-column CSV of numbers") from None
     if data.shape[1] != 2 or data.shape[0] < 2 or np.any(np.diff(data[:, 0]) <= 0):
         raise ScenarioError(f"rate.file: {path}: needs >= 2 rows of (time, rate) with increasing time")
     return data[:, 0], data[:, 1]

@@ -135,3 +135,12 @@ def test_reference_doc_is_current():
 
     doc = Path(__file__).resolve().parent.parent / "docs" / "reference.md"
     assert doc.read_text() == reference_markdown(), "run python scripts/gen_reference.py"
+
+
+def test_malformed_rate_table_is_bad_input(tmp_path):
+    (tmp_path / "rate.csv").write_text("time_s,rate_dps\n0,zero\n1,100\n")
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("rate:\n  kind: table\n  file: rate.csv\n")
+    r = CliRunner().invoke(app, ["run", str(scenario), "-o", str(tmp_path / "x.h5")])
+    assert r.exit_code == 2 and "rate.file" in r.stderr and "Traceback" not in r.output
+    assert not (tmp_path / "x.h5").exists()
