@@ -378,6 +378,20 @@ cdef inline int check(const Params* P, const double* X, const double* G) noexcep
     return STATUS_OK
 
 
+cdef bint check_inputs(int sub, const double[:, ::1] exo, const double[:, ::1] noise,
+                       double[:, :] trace, int decimate) except -1:
+    # The shapes both entry points need; returns whether a trace is recorded.
+    cdef Py_ssize_t n = noise.shape[0]
+    if sub < 1 or decimate < 1:
+        raise ValueError("sub-steps and decimation must be >= 1")
+    if exo.shape[0] != 2 * n * sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 2:
+        raise ValueError(f"exo must be ({2 * n * sub + 1}, 3) and noise ({n}, 2)")
+    if trace.shape[0] > 0 and (trace.shape[0] != (n + decimate - 1) // decimate
+                               or trace.shape[1] != NT):
+        raise ValueError(f"trace must be ({(n + decimate - 1) // decimate}, {NT}) or empty")
+    return trace.shape[0] > 0
+
+
 cdef inline double now() noexcept nogil:
     cdef timespec ts
     clock_gettime(CLOCK_MONOTONIC, &ts)
@@ -398,13 +412,7 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
         raise ValueError(f"state must have {NS} entries and gamma 64")
     cdef Params P = fill_params(p)
     cdef Py_ssize_t n = noise.shape[0]
-    if P.sub < 1 or decimate < 1:
-        raise ValueError("sub-steps and decimation must be >= 1")
-    if exo.shape[0] != 2 * n * P.sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 2:
-        raise ValueError(f"exo must be ({2 * n * P.sub + 1}, 3) and noise ({n}, 2)")
-    cdef bint record = trace.shape[0] > 0
-    if record and (trace.shape[0] != (n + decimate - 1) // decimate or trace.shape[1] != NT):
-        raise ValueError(f"trace must be ({(n + decimate - 1) // decimate}, {NT}) or empty")
+    cdef bint record = check_inputs(P.sub, exo, noise, trace, decimate)
 
     cdef double X[NS]
     cdef double G[64]
@@ -721,13 +729,7 @@ def simulate_ekf(const double[::1] p, const double[:, ::1] exo, const double[:, 
     if state.shape[0] != NS or cov.shape[0] != E.n * E.n:
         raise ValueError(f"state must have {NS} entries and cov {E.n * E.n}")
     cdef Py_ssize_t n = noise.shape[0]
-    if P.sub < 1 or decimate < 1:
-        raise ValueError("sub-steps and decimation must be >= 1")
-    if exo.shape[0] != 2 * n * P.sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 2:
-        raise ValueError(f"exo must be ({2 * n * P.sub + 1}, 3) and noise ({n}, 2)")
-    cdef bint record = trace.shape[0] > 0
-    if record and (trace.shape[0] != (n + decimate - 1) // decimate or trace.shape[1] != NT):
-        raise ValueError(f"trace must be ({(n + decimate - 1) // decimate}, {NT}) or empty")
+    cdef bint record = check_inputs(P.sub, exo, noise, trace, decimate)
 
     cdef double X[NS]
     cdef double W[NS]
