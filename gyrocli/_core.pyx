@@ -146,6 +146,17 @@ cdef inline double quantize(double v, double lsb, double fs) noexcept nogil:
     return lsb * floor(v / lsb + 0.5)
 
 
+cdef inline void read_sensor(const Params* P, const double* X, double nx, double ny,
+                             double* zx, double* zy) noexcept nogil:
+    # What the sensor reads at a sample instant (noise held over the sample); in sampled mode
+    # the ADC converts and holds it.
+    zx[0] = (X[0] if P.meas_pos else X[2]) + nx
+    zy[0] = (X[1] if P.meas_pos else X[3]) + ny
+    if P.sampled:
+        zx[0] = quantize(zx[0], P.adc_lsb, P.adc_fs)
+        zy[0] = quantize(zy[0], P.adc_lsb, P.adc_fs)
+
+
 cdef inline void sample_control(const Params* P, double* X, double bx, double by) noexcept nogil:
     # Sampled mode, at a sample instant: compute u, convert it, push it through the delay line.
     cdef double tau, c, s, xh, yh, vxh, vyh, fx, fy, gain
@@ -434,14 +445,10 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
         t_start = now()
         for k in range(n):
             e = &exo[2 * k * P.sub, 0]
-            # What the sensor reads at this sample instant (noise held over the sample).
-            zx = (X[0] if P.meas_pos else X[2]) + noise[k, 0]
-            zy = (X[1] if P.meas_pos else X[3]) + noise[k, 1]
+            read_sensor(&P, X, noise[k, 0], noise[k, 1], &zx, &zy)
             if P.sampled:
-                # ADC: the reading is converted and held; the DAC gets this sample's u.
-                zx = quantize(zx, P.adc_lsb, P.adc_fs)
-                zy = quantize(zy, P.adc_lsb, P.adc_fs)
-                # A digital observer compares the reading with its estimate at the same instant.
+                # A digital observer compares the reading with its estimate at the same
+                # instant, and the DAC gets this sample's u.
                 nx = zx - (X[4] if P.meas_pos else X[6])
                 ny = zy - (X[5] if P.meas_pos else X[7])
                 sample_control(&P, X, e[1], e[2])
@@ -751,11 +758,7 @@ def simulate_ekf(const double[::1] p, const double[:, ::1] exo, const double[:, 
         for k in range(n):
             e = &exo[2 * k * P.sub, 0]
             # 0. The reading of this sample instant (after the ADC in sampled mode).
-            zx = (X[0] if P.meas_pos else X[2]) + noise[k, 0]
-            zy = (X[1] if P.meas_pos else X[3]) + noise[k, 1]
-            if P.sampled:
-                zx = quantize(zx, P.adc_lsb, P.adc_fs)
-                zy = quantize(zy, P.adc_lsb, P.adc_fs)
+            read_sensor(&P, X, noise[k, 0], noise[k, 1], &zx, &zy)
             # 1. Measurement update of the mean and the covariance.
             ekf_update(&E, X, zx, zy, C)
             # 2. Sampled mode: the DAC gets the control computed from the updated estimate.
