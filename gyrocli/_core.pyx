@@ -38,12 +38,21 @@ cdef enum:
     P_DAC_FS = 54
     P_ADC_LSB = 55
     P_ADC_FS = 56
-    NP = 57
+    P_DET_GAIN = 57   # change detector: EWMA weight per sample of the innovation power (0: off)
+    P_DET_THRESH = 58 # a reset when the average exceeds this many times the noise power
+    P_DET_HOLD = 59   # no reset within this time of the start or of the last reset (s)
+    P_DET_INVVAR = 60 # 1 / (2 sigma^2): normalises the innovation power of a sample
+    P_RESET = 61      # 8 entries: added to the diagonal of Gamma (or of the EKF's Omega and
+                      # parameter block) at a reset, scaled units
+    NP = 69
     S_CLOCK = 52
     S_UHELD = 53      # the control held by the DAC over the current sample (sampled mode)
     S_UBUF = 55       # computation-delay line, MAXDELAY pairs (sampled mode)
     MAXDELAY = 8
-    NS = 71
+    S_DET = 71        # the change detector's average normalised innovation power
+    S_TRESET = 72     # time of the last reset (s): the fading clocks count from it
+    S_NRESET = 73     # resets so far
+    NS = 74
     NT = 20
 
 cdef enum:
@@ -74,6 +83,8 @@ cdef struct Params:
     int predict, sinc # sampled-mode compensations
     double dac_lsb, dac_fs, adc_lsb, adc_fs
     double w0
+    double det_gain, det_thresh, det_hold, det_invvar
+    double reset[8]
 
 
 cdef Params fill_params(const double[::1] p):
@@ -107,7 +118,31 @@ cdef Params fill_params(const double[::1] p):
     P.dac_lsb = p[P_DAC_LSB]; P.dac_fs = p[P_DAC_FS]
     P.adc_lsb = p[P_ADC_LSB]; P.adc_fs = p[P_ADC_FS]
     P.w0 = sqrt(P.w0sq)
+    P.det_gain = p[P_DET_GAIN]
+    P.det_thresh = p[P_DET_THRESH]
+    P.det_hold = p[P_DET_HOLD]
+    P.det_invvar = p[P_DET_INVVAR]
+    for j in range(8):
+        P.reset[j] = p[P_RESET + j] * p[P_MASK + j]
     return P
+
+
+cdef inline bint change_detected(const Params* P, double* X, double zx, double zy) noexcept nogil:
+    # A sudden change of the plant (the paper's damping jump) leaves the innovation well above
+    # the noise for milliseconds, while the estimates, their gain long faded, cannot follow.
+    # Average the innovation power, normalised by the noise's, over a short window; when it
+    # stands above the threshold, outside the hold-off, the caller re-opens the gain.
+    cdef double ex, ey
+    if P.det_gain <= 0.0:
+        return False
+    ex = zx - (X[4] if P.meas_pos else X[6])
+    ey = zy - (X[5] if P.meas_pos else X[7])
+    X[S_DET] = X[S_DET] + P.det_gain * ((ex * ex + ey * ey) * P.det_invvar - X[S_DET])
+    if X[S_DET] > P.det_thresh and X[S_CLOCK] - X[S_TRESET] > P.det_hold:
+        X[S_TRESET] = X[S_CLOCK]
+        X[S_NRESET] = X[S_NRESET] + 1.0
+        return True
+    return False
 
 
 cdef inline void feedback(const Params* P, const double* th, double xh, double yh,
@@ -340,7 +375,8 @@ cdef inline void gamma_update(const Params* P, const double* X, double* G) noexc
     ic = a / det
     # Early information is gathered with 20 %-wrong estimates and is biased; process noise on
     # the constant parameters forgets it, and fades so the estimates settle (Omega keeps its own).
-    fade = exp(-X[S_CLOCK] / P.qdecay) if P.qdecay > 0 else 1.0
+    # The fading restarts at a detected change (S_TRESET).
+    fade = exp(-(X[S_CLOCK] - X[S_TRESET]) / P.qdecay) if P.qdecay > 0 else 1.0
     for i in range(8):
         for j in range(i, 8):
             G[8 * i + j] = G[8 * i + j] - (gx[i] * (ia * gx[j] + ib * gy[j])
@@ -464,6 +500,9 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
                 trace[row, 18] = zx
                 trace[row, 19] = zy
                 row += 1
+            if change_detected(&P, X, zx, zy):
+                for i in range(8):
+                    G[9 * i] = G[9 * i] + P.reset[i]
             if P.gain_ls:
                 gamma_update(&P, X, G)
             for s in range(P.sub):
@@ -492,14 +531,14 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
 
 # The EKF block of the parameter vector, appended after the shared NP entries (_layout.py).
 cdef enum:
-    E_N = 57          # filter order: 12, or 13 with the rate's derivative as a state
-    E_S = 58          # 13 scales: filter state i is X[4 + i] / s_i
-    E_Q = 71          # 13 process-noise densities (scaled units^2 per second)
-    E_R = 84          # 2 measurement-noise variances per sample (physical units^2)
-    E_ALPHA = 86      # fading factor per sample at t = 0 (>= 1)
-    E_ALPHA_END = 87  # fading factor per sample for t >> E_FADE_TAU
-    E_FADE_TAU = 88   # time constant of the change from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA
-    NPE = 89
+    E_N = 69          # filter order: 12, or 13 with the rate's derivative as a state
+    E_S = 70          # 13 scales: filter state i is X[4 + i] / s_i
+    E_Q = 83          # 13 process-noise densities (scaled units^2 per second)
+    E_R = 96          # 2 measurement-noise variances per sample (physical units^2)
+    E_ALPHA = 98      # fading factor per sample at t = 0 (>= 1)
+    E_ALPHA_END = 99  # fading factor per sample for t >> E_FADE_TAU
+    E_FADE_TAU = 100  # time constant of the change from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA
+    NPE = 101
     NE = 13           # the covariance is held as 13 x 13 whatever the order (stride NE)
     S_OMDOT = 16      # the rate-derivative estimate (13-state filter), in the unused eps block
 
@@ -759,6 +798,10 @@ def simulate_ekf(const double[::1] p, const double[:, ::1] exo, const double[:, 
             e = &exo[2 * k * P.sub, 0]
             # 0. The reading of this sample instant (after the ADC in sampled mode).
             read_sensor(&P, X, noise[k, 0], noise[k, 1], &zx, &zy)
+            # A detected change re-opens the Omega and parameter block of the covariance.
+            if change_detected(&P, X, zx, zy):
+                for i in range(8):
+                    C[(NE + 1) * (4 + i)] = C[(NE + 1) * (4 + i)] + P.reset[i]
             # 1. Measurement update of the mean and the covariance.
             ekf_update(&E, X, zx, zy, C)
             # 2. Sampled mode: the DAC gets the control computed from the updated estimate.
@@ -775,7 +818,7 @@ def simulate_ekf(const double[::1] p, const double[:, ::1] exo, const double[:, 
                 row += 1
             # 3. Covariance to the next sample, Jacobian at the updated mean.
             if E.fade_tau > 0.0:
-                alpha = E.alpha1 + (E.alpha0 - E.alpha1) * exp(-X[S_CLOCK] / E.fade_tau)
+                alpha = E.alpha1 + (E.alpha0 - E.alpha1) * exp(-(X[S_CLOCK] - X[S_TRESET]) / E.fade_tau)
             else:
                 alpha = E.alpha0
             ekf_propagate(&P, &E, X, ux, uy, alpha, C)

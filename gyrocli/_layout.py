@@ -23,7 +23,11 @@ P_CENTRIFUGAL, P_ANGACC = 47, 48  # plant terms the paper leaves out
 P_SAMPLED = 49  # DAC zero-order hold / ADC sample-and-hold
 P_DELAY, P_PREDICT, P_SINC = 50, 51, 52  # computation delay (samples) and its compensations
 P_DAC_LSB, P_DAC_FS, P_ADC_LSB, P_ADC_FS = 53, 54, 55, 56  # converters (0 LSB: ideal)
-NP = 57
+# Change detector (observer.change_detection): EWMA weight per sample (0: off), threshold,
+# hold-off (s), 1 / (2 sigma^2), then 8 entries added to Gamma's (or C's) diagonal at a reset.
+P_DET_GAIN, P_DET_THRESH, P_DET_HOLD, P_DET_INVVAR = 57, 58, 59, 60
+P_RESET = 61
+NP = 69
 MAXDELAY = 8
 
 # The EKF observer's block, appended after the shared entries (``_core.simulate_ekf`` takes
@@ -38,7 +42,7 @@ E_FADE_TAU = NP + 31  # time constant from E_ALPHA to E_ALPHA_END (s); 0: E_ALPH
 NPE = NP + 32
 
 # State vector.
-NS = 71
+NS = 74
 S_PLANT = slice(0, 4)
 S_OBS = slice(4, 8)
 S_THETA = slice(8, 16)
@@ -47,6 +51,9 @@ S_AUG = slice(48, 52)  # the augmented-error filter
 S_CLOCK = 52  # time since the start of the run (s), advanced once per sample
 S_UHELD = slice(53, 55)  # the control the DAC holds over the current sample (sampled mode)
 S_UBUF = slice(55, 71)  # the computation-delay line (sampled mode)
+S_DET = 71  # change detector: average normalised innovation power
+S_TRESET = 72  # time of the last reset (s); the fading of process noise counts from it
+S_NRESET = 73  # resets so far
 NG = 64  # Gamma, 8 x 8 row-major
 S_OMDOT = 16  # EKF, 13-state filter: the rate-derivative estimate (the eps block is unused)
 

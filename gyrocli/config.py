@@ -224,6 +224,25 @@ PROCESS_NOISE_DEFAULT = {
 }
 
 
+class ChangeDetection(_Block):
+    """Re-open the adaptation when the plant changes suddenly (beyond the paper)."""
+
+    enabled: bool = Field(False, description="watch the innovation for a sudden change of the plant")
+    window_s: Positive = Field(2.0e-3, description="averaging time of the innovation power (s)")
+    threshold: Positive = Field(
+        1.5, description="a reset when the averaged innovation power exceeds this many times the noise's"
+    )
+    holdoff_s: NonNegative = Field(
+        0.1, description="no reset within this time of the start or of the previous reset (s)"
+    )
+    inflation: Positive = Field(
+        1.0,
+        description="at a reset the rate and parameter block of the gain (Gamma, or the EKF "
+        "covariance) gets this many times its initial diagonal added, and the fading of process "
+        "noise (and of the EKF's memory) starts again",
+    )
+
+
 class Observer(_Block):
     kind: Literal["lyapunov", "ekf"] = Field(
         "lyapunov",
@@ -282,6 +301,9 @@ class Observer(_Block):
             return {**default, **value}
         return value
 
+    change_detection: ChangeDetection = Field(
+        default_factory=ChangeDetection, description="innovation-triggered reset of the adaptation gain"
+    )
     initial_state: Literal["measured", "zero", "true"] = Field(
         "measured",
         description="initial state estimate: measured velocity and zero position, all zero, "

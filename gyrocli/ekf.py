@@ -123,7 +123,8 @@ def ekf_kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.nd
     parameters and ``omega_dot_scale``. Estimates left out of ``observer.adapt`` get no initial
     variance and no process noise, so the filter never moves them.
     """
-    from .simulate import kernel_inputs  # simulate imports config, which imports this module
+    # simulate imports config, which imports this module
+    from .simulate import kernel_inputs, set_change_detection
 
     sc, st = scenario, scenario.observer.ekf
     p_shared, state, _ = kernel_inputs(sc)
@@ -159,4 +160,5 @@ def ekf_kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.nd
     state[L.S_AUG] = 0.0
     state[L.S_OMDOT] = 0.0
     cov = np.diag((std / scale)[:n] ** 2).ravel()
+    set_change_detection(p, sc, (std / scale)[4:12] ** 2)
     return p, state, cov

@@ -69,7 +69,7 @@ def load_rate_table(path: str) -> tuple[np.ndarray, np.ndarray]:
         if lines and not lines[0].lstrip()[0].isdigit() and lines[0].lstrip()[0] not in "+-.":
             lines = lines[1:]
         data = np.loadtxt(lines, delimiter=",", ndmin=2)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError):
         raise ScenarioError(f"rate.file: {path}: not a two-column CSV of numbers") from None
     if data.shape[1] != 2 or data.shape[0] < 2 or np.any(np.diff(data[:, 0]) <= 0):
         raise ScenarioError(f"rate.file: {path}: needs >= 2 rows of (time, rate) with increasing time")

@@ -133,7 +133,27 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     g0 = ob.gamma0
     diag = [g0.get(name, 1.0e4) if isinstance(g0, dict) else g0 for name in L.THETA_NAMES]
     gamma = np.diag(np.asarray(diag, dtype=float)).ravel().copy()
+    set_change_detection(p, scenario, np.asarray(diag, dtype=float))
     return p, state, gamma
+
+
+def set_change_detection(p: np.ndarray, scenario: Scenario, initial_diagonal: np.ndarray) -> None:
+    """Fill the change detector's entries of p; a reset adds inflation x initial_diagonal (8)."""
+    cd, sim = scenario.observer.change_detection, scenario.simulation
+    p[L.P_DET_GAIN : L.P_RESET + 8] = 0.0
+    if not cd.enabled:
+        return
+    # The noise power the innovation is compared with; a noiseless run keeps the floor the
+    # least-squares weight uses, so that round-off never looks like a change.
+    floor = scenario.observer.min_assumed_sigma
+    if scenario.noise.reference_rate_hz is not None:
+        floor *= math.sqrt(sim.sample_rate / scenario.noise.reference_rate_hz)
+    sigma = max(scenario.noise.per_sample(sim.sample_rate), floor)
+    p[L.P_DET_GAIN] = min(1.0, 1.0 / (cd.window_s * sim.sample_rate))
+    p[L.P_DET_THRESH] = cd.threshold
+    p[L.P_DET_HOLD] = cd.holdoff_s
+    p[L.P_DET_INVVAR] = 1.0 / (2.0 * sigma * sigma)
+    p[L.P_RESET : L.P_RESET + 8] = cd.inflation * initial_diagonal
 
 
 def physical_estimates(theta: np.ndarray) -> dict[str, np.ndarray]:
@@ -248,6 +268,7 @@ def run(
     rate_angle = 0.0  # integral of the estimated rate (rad)
     truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
     kernel_seconds = 0.0
+    reset_times: list[float] = []  # detected changes (observer.change_detection)
     status_code, steps = L.STATUS_OK, 0
     sub = sim.substeps
 
@@ -260,8 +281,11 @@ def run(
         exo = exogenous(sc, k0, n)
         noise = draw_noise(rng, sc.noise.per_sample(fs), n)
         trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
+        resets_before = state[L.S_NRESET]
         status_code, done, secs = step(p, exo, noise, state, gamma, trace, 1)
         kernel_seconds += secs
+        if state[L.S_NRESET] > resets_before:  # the kernel keeps the last reset of the chunk
+            reset_times.append(float(state[L.S_TRESET]))
         # One signal per row, contiguous: every step below reads whole rows.
         tr = trace[:done].T
 
@@ -378,6 +402,9 @@ def run(
         },
         "converged": bool(converged),
         "convergence_time_s": finite_or_none(conv_time) if converged else None,
+        # Change detection: how many resets, and when the first came (the detection delay).
+        "resets": int(state[L.S_NRESET]),
+        "first_reset_s": reset_times[0] if reset_times else None,
         "lag_s": lag,
         "steps": int(steps),
         "diverged_at_s": finite_or_none(steps * dt) if status != "ok" else None,

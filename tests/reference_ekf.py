@@ -14,6 +14,11 @@ import numpy as np
 
 from gyrocli import _layout as lay
 
+try:  # the change detector is shared with the Lyapunov loop: one reference of it
+    from tests.reference_stepper import Params, change_detected
+except ImportError:
+    from reference_stepper import Params, change_detected
+
 NE = 13
 
 
@@ -175,7 +180,9 @@ def ekf_propagate(X: np.ndarray, C: np.ndarray, u: np.ndarray, s: Setup) -> np.n
     Fs = np.linalg.inv(S) @ F @ S
     Phi = np.eye(n) + Fs * s.dt + Fs @ Fs * (s.dt**2 / 2)
     if s.fade_tau > 0:
-        alpha = s.alpha1 + (s.alpha0 - s.alpha1) * math.exp(-X[lay.S_CLOCK] / s.fade_tau)
+        # The fading restarts at a detected change.
+        since = X[lay.S_CLOCK] - X[lay.S_TRESET]
+        alpha = s.alpha1 + (s.alpha0 - s.alpha1) * math.exp(-since / s.fade_tau)
     else:
         alpha = s.alpha0
     return alpha * Phi @ C @ Phi.T + np.diag(s.q[:n] * s.dt)
@@ -205,6 +212,7 @@ def reference_simulate_ekf(p, exo, noise, state, cov, decimate=1):
         ``(ceil(n / decimate), NT)``, NaN after a stop.
     """
     s = Setup(np.asarray(p, dtype=float))
+    shared = Params.from_array(np.asarray(p, dtype=float)[: lay.NP])
     n_f = s.n
     X = state.copy()
     C = cov.reshape(n_f, n_f).copy()
@@ -217,6 +225,11 @@ def reference_simulate_ekf(p, exo, noise, state, cov, decimate=1):
         z = X[list(idx)] + noise[k]
         if s.sampled:
             z = quantize(z, *s.adc)
+        if change_detected(X, z, shared):
+            # Re-open the rate and parameter block (filter states 4-11; only those < n_f).
+            for i in range(8):
+                if 4 + i < n_f:
+                    C[4 + i, 4 + i] += shared.reset[i]
         C = ekf_update(X, C, z, s)
         if s.sampled:
             sample_control(X, s, row0[1], row0[2])

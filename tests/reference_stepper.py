@@ -5,7 +5,7 @@ independently of ``gyrocli/_core.pyx`` so that the tests can check the compiled 
 against it to round-off. Clarity beats speed here: every equation of the spec has its own
 small helper and the variable names follow the spec.
 
-The 71-entry state is handled as named views (plant, observer, theta, eps, xi, clock, uheld,
+The 74-entry state is handled as named views (plant, observer, theta, eps, xi, clock, uheld,
 ubuf) of one flat array so that the RK4 combination ``X + h/2 * k1`` etc. is done on the whole
 vector at once, exactly as a classical RK4 on the full state. The derivatives of the clock, of
 the held control and of the delay line are 0 inside RK4; they change once per sample, outside
@@ -75,7 +75,7 @@ __all__ = [
 NTHETA = 8
 # The layout docs/kernel.md describes. A gyrocli/_layout.py with other sizes is a kernel the
 # spec (and so this transcription) does not describe yet: refuse it rather than guess.
-SPEC_NS, SPEC_NP = 71, 57
+SPEC_NS, SPEC_NP = 74, 69
 SPEC_MAXDELAY = 8
 _DIAG = np.diag_indices(NTHETA)
 _UPPER = np.triu_indices(NTHETA, 1)  # strictly upper triangle of Gamma, mirrored down
@@ -161,6 +161,11 @@ class Params:
     dac_fs: float
     adc_lsb: float
     adc_fs: float
+    det_gain: float
+    det_thresh: float
+    det_hold: float
+    det_invvar: float
+    reset: np.ndarray
 
     @classmethod
     def from_array(cls, p: np.ndarray) -> Params:
@@ -213,6 +218,12 @@ class Params:
             dac_fs=float(p[lay.P_DAC_FS]),
             adc_lsb=float(p[lay.P_ADC_LSB]),
             adc_fs=float(p[lay.P_ADC_FS]),
+            det_gain=float(p[lay.P_DET_GAIN]),
+            det_thresh=float(p[lay.P_DET_THRESH]),
+            det_hold=float(p[lay.P_DET_HOLD]),
+            det_invvar=float(p[lay.P_DET_INVVAR]),
+            # Only the adapted estimates are re-opened.
+            reset=p[lay.P_RESET : lay.P_RESET + NTHETA] * p[lay.P_MASK : lay.P_MASK + NTHETA],
         )
 
     @property
@@ -594,7 +605,7 @@ def rhs(
     Parameters
     ----------
     state : numpy.ndarray
-        The 71-entry state X.
+        The 74-entry state X.
     omega : float
         True angular rate.
     beta : numpy.ndarray
@@ -614,7 +625,7 @@ def rhs(
     Returns
     -------
     numpy.ndarray
-        dX/dt, length 71 (the clock's, uheld's and ubuf's entries are 0).
+        dX/dt, length 74 (the clock's, uheld's, ubuf's and the detector's entries are 0).
     """
     plant, obs, th = state[lay.S_PLANT], state[lay.S_OBS], state[lay.S_THETA]
     eps = state[lay.S_EPS].reshape(NTHETA, 4)
@@ -664,7 +675,7 @@ def rk4_substep(
     Parameters
     ----------
     state : numpy.ndarray
-        The 71-entry state at the start of the sub-step.
+        The 74-entry state at the start of the sub-step.
     exo3 : numpy.ndarray
         Shape (3, 3): the exo rows at the start, middle and end of the sub-step.
     noise : numpy.ndarray
@@ -757,7 +768,7 @@ def delay_line(state: np.ndarray, u: np.ndarray, par: Params) -> None:
     Parameters
     ----------
     state : numpy.ndarray
-        The 71-entry state; its ``uheld`` and ``ubuf`` entries are changed.
+        The 74-entry state; its ``uheld`` and ``ubuf`` entries are changed.
     u : numpy.ndarray
         ``[ux, uy]`` after the DAC.
     par : Params
@@ -783,7 +794,7 @@ def sample_start(
     Parameters
     ----------
     state : numpy.ndarray
-        The 71-entry state at the sample instant; in sampled mode ``uheld`` and ``ubuf`` are
+        The 74-entry state at the sample instant; in sampled mode ``uheld`` and ``ubuf`` are
         updated in place.
     exo_row : numpy.ndarray
         Exo row ``2*k*sub`` (the sample instant).
@@ -820,13 +831,33 @@ def sample_start(
 # ---------------------------------------------------------------------------------------------
 
 
+def change_detected(x: np.ndarray, z: np.ndarray, par: Params) -> bool:
+    """Change detector of the spec (step 0b): update its average in ``x``; True at a reset.
+
+    The innovation of the reading ``z`` is averaged as a normalised power; above the
+    threshold, and more than the hold-off after the last reset (or the start), the state
+    records a reset (its time and count) and the caller re-opens the gain.
+    """
+    if par.det_gain <= 0.0:
+        return False
+    e = z - (x[4:6] if par.meas_pos else x[6:8])
+    power = (e[0] * e[0] + e[1] * e[1]) * par.det_invvar
+    x[lay.S_DET] += par.det_gain * (power - x[lay.S_DET])
+    if x[lay.S_DET] > par.det_thresh and x[lay.S_CLOCK] - x[lay.S_TRESET] > par.det_hold:
+        x[lay.S_TRESET] = x[lay.S_CLOCK]
+        x[lay.S_NRESET] += 1.0
+        return True
+    return False
+
+
 def process_noise(clock: float, par: Params) -> np.ndarray:
     """Diagonal ``Q_0, fade*Q_1, ..., fade*Q_7`` added to Gamma per second at time ``clock``.
 
     Parameters
     ----------
     clock : float
-        The state's clock at the start of the sample (s).
+        Time since the last reset (the start of the run, if none) at the start of the
+        sample (s).
     par : Params
         Process noise and its fading time constant.
 
@@ -878,7 +909,7 @@ def trace_row(state: np.ndarray, exo_row: np.ndarray, z: np.ndarray, par: Params
     Parameters
     ----------
     state : numpy.ndarray
-        The 71-entry state at the start of the sample, after step 0.
+        The 74-entry state at the start of the sample, after step 0.
     exo_row : numpy.ndarray
         Exo row ``2*k*sub`` (the start of the sample).
     z : numpy.ndarray
@@ -934,7 +965,7 @@ def reference_simulate(
     noise : numpy.ndarray
         Shape (n, 2): measurement noise per sample.
     state : numpy.ndarray
-        Shape (71,); updated in place.
+        Shape (74,); updated in place.
     gamma : numpy.ndarray
         Shape (64,), row-major 8 x 8; updated in place.
     decimate : int, optional
@@ -977,9 +1008,11 @@ def reference_simulate(
         z, e_held = sample_start(x, e_row, nk, par)  # step 0
         if k % decimate == 0:
             trace[k // decimate] = trace_row(x, e_row, z, par)
+        if change_detected(x, z, par):  # step 0b
+            g[_DIAG] += par.reset
         if par.gain_ls:  # step 1
             z0 = filter_outputs(x[lay.S_EPS].reshape(NTHETA, 4), par.meas_pos)
-            g = gamma_update(g, z0, x[lay.S_CLOCK], par)
+            g = gamma_update(g, z0, x[lay.S_CLOCK] - x[lay.S_TRESET], par)
         for i in range(par.sub):  # step 2
             row = 2 * (k * par.sub + i)
             x = rk4_substep(x, exo[row : row + 3], nk, g, h, par, e_held)

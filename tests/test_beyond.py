@@ -148,3 +148,41 @@ def test_sampled_mode_needs_compensation_and_converters_need_sampled_mode():
         )
     )
     np.testing.assert_allclose(q.traces["x"], res.traces["x"], rtol=0, atol=1e-18)
+
+
+def _jump(**extra):
+    """The damping-jump scenario cut to 0.6 s, parameters scored over 0.55-0.6 s."""
+    over = {"simulation.duration": 0.6, "metrics.param_window": [0.55, 0.6],
+            "metrics.angle_window": [0.5, 0.6], "output.traces": False, **extra}
+    return load_scenario(PAPER.parent / "paper_damping_jump.yaml", over)[0]
+
+
+def test_change_detector_fires_once_right_after_the_damping_jump():
+    metrics = run(_jump()).metrics
+    assert metrics["resets"] == 1
+    assert 0.5 < metrics["first_reset_s"] < 0.505  # measured: 0.6 ms after the jump
+
+
+def test_change_detector_stays_quiet_without_a_change():
+    # The same 0.6 s without the event: the start-up is inside the hold-off, and afterwards
+    # the averaged innovation power stays near 1 (measured at most 1.2 times the noise's).
+    for observer in ("lyapunov", "ekf"):
+        metrics = run(_jump(**{"plant.events": [], "observer.kind": observer})).metrics
+        assert metrics["resets"] == 0, observer
+
+
+def test_reset_lets_the_estimates_follow_the_jump():
+    # 50-100 ms after the jump dxx (along the orbit, which lies near x) is back within 2 % of
+    # its doubled value, and dxx and dxy are at least 3 times closer than with the faded gain
+    # alone (measured: dxx 0.7 % vs 4.2 %, dxy 31 % vs 134 %). dyy is not asserted: with the
+    # orbit along x it is hardly excited, and it does not move the angle.
+    on = run(_jump()).metrics["param_rel_error"]
+    off = run(_jump(**{"observer.change_detection.enabled": False})).metrics["param_rel_error"]
+    assert on["dxx"] < 0.02, on
+    for name in ("dxx", "dxy"):
+        assert off[name] > 3 * on[name], (name, on[name], off[name])
+
+
+def test_change_detection_is_validated():
+    with pytest.raises(ScenarioError, match="observer.change_detection.window_s"):
+        load_scenario(PAPER, {"observer.change_detection.window_s": 0.0})

@@ -54,6 +54,14 @@ CASES = {
                 "simulation.dac_bits": 12, "simulation.adc_bits": 14},
     "position": {"noise.measurement": "position", "noise.sigma": 1e-9, "simulation.substeps": 2,
                  "plant.centrifugal": True, "plant.angular_acceleration": True, "rate.start_s": 0.0},
+    # Resets on the start-up transient, each re-opening the covariance and restarting the
+    # fading schedule.
+    "change-detection": {"observer.change_detection.enabled": True,
+                         "observer.change_detection.window_s": 1e-4,
+                         "observer.change_detection.holdoff_s": 2e-4,
+                         "observer.change_detection.threshold": 30.0,
+                         "observer.ekf.fading_memory_s": 1e-3, "observer.ekf.fading_memory_end_s": 0.1,
+                         "observer.ekf.fading_decay_s": 5e-4},
 }
 
 
@@ -115,7 +123,7 @@ def test_kernel_matches_reference(name):
     # (x/y pairs share one); the covariance against sqrt(C_ii C_jj).
     assert_close(k_trace, r_trace, np.abs(r_trace).max(axis=0), "trace")
     scale = np.abs(r_state)
-    for lo, hi in ((0, 8), (lay.S_UHELD.start, lay.NS)):
+    for lo, hi in ((0, 8), (lay.S_UHELD.start, lay.S_UBUF.stop)):
         scale[lo:hi] = np.repeat(scale[lo:hi].reshape(-1, 2).max(axis=1), 2)
     assert_close(k_state, r_state, np.where(scale > 0, scale, 1.0), "final state")
     d = np.sqrt(np.diag(covariance(r_cov)))
@@ -244,3 +252,9 @@ def test_settings_forbid_unknown_keys():
     with pytest.raises(ValidationError):
         EkfSettings(p0_params={"kxx": 0.1})  # the names are those of theta: kxx_m
     assert EkfSettings(p0_params={"kxx_m": 0.1}).p0_params == {"kxx_m": 0.1}
+
+
+def test_change_detection_case_resets():
+    # The case above compares kernel and reference through a reset, not around one.
+    _, _, _, state, _ = run_kernel(*make_case(N_STEPS, CASES["change-detection"]))
+    assert state[lay.S_NRESET] >= 1 and state[lay.S_TRESET] > 0

@@ -108,6 +108,12 @@ ADC10 = bits(10, 0.03)
 SAMPLED = ((lay.P_SAMPLED, 1.0),)
 PREDICT_SINC = ((lay.P_PREDICT, 1.0), (lay.P_SINC, 1.0))
 FAST_RATE = (50.0, 2000.0)  # rad/s, Hz: Omega^2 and Omega' ~1e-5 and ~2e-3 of k/m
+CHANGE_DETECTION = (
+    (lay.P_DET_GAIN, 0.05),
+    (lay.P_DET_THRESH, 30.0),
+    (lay.P_DET_HOLD, 2e-3),
+    (lay.P_DET_INVVAR, 1.0 / (2.0 * 2e-5**2)),
+) + tuple((lay.P_RESET + i, 1.0 if i == 0 else 1e-4) for i in range(8))
 
 
 CASES = {
@@ -159,6 +165,12 @@ CASES = {
     "centrifugal-angacc": Case(1, 1, 0, 1, DEFAULTS, ((lay.P_CENTRIFUGAL, 1.0), (lay.P_ANGACC, 1.0))),
     "centrifugal-angacc-fast-rate": Case(
         1, 1, 0, 1, DEFAULTS, ((lay.P_CENTRIFUGAL, 1.0), (lay.P_ANGACC, 1.0)), FAST_RATE
+    ),
+    # The change detector on the start-up transient: its innovation power stays above 30 times
+    # the noise's for ~4 ms, so resets come after each 2 ms hold-off, then stop; the fading
+    # (2.5 ms) restarts at each.
+    "change-detection": Case(
+        1, 1, 0, 1, dataclasses.replace(DEFAULTS, qdecay=2.5e-3), CHANGE_DETECTION
     ),
 }
 # The cases written for the 53-state kernel run with sub = 1 and 2. Of the new ones (a
@@ -310,6 +322,9 @@ def assert_state_close(actual, desired, initial):
     # The held control and the delay line: (ux, uy) pairs.
     scale[lay.S_UHELD] = _pair_scale(desired[lay.S_UHELD])
     scale[lay.S_UBUF] = _pair_scale(desired[lay.S_UBUF])
+    # The change detector's average, last reset time and count: each its own.
+    det = [lay.S_DET, lay.S_TRESET, lay.S_NRESET]
+    scale[det] = np.abs(desired[det])
     _assert_close(actual, desired, scale, "final state")
 
 
@@ -515,6 +530,14 @@ def test_each_option_changes_the_run(name):
         assert change > (10 if weak else 1e3) * RTOL, f"p[{index}] = {value} hardly matters ({change:.1e})"
 
 
+def test_change_detection_case_resets_then_stops():
+    # What the case above exercises: resets at the hold-offs of the start-up transient, none
+    # once the innovation has settled (the threshold matters), in kernel and reference alike.
+    _, _, _, state, _ = run_kernel(*make_case(N_STEPS, 1, CASES["change-detection"]))
+    assert 1 <= state[lay.S_NRESET] <= 3
+    assert 2e-3 <= state[lay.S_TRESET] <= 7e-3
+
+
 def test_sampled_delay_without_prediction_runs_away():
     # Two samples of computation delay, uncompensated, destabilise the loop: kernel and
     # reference must stop at the same sample, and agree up to it. The amplitude grows slowly
@@ -699,8 +722,9 @@ def test_64_bit_converters_equal_no_converters():
     err = np.abs(quant - plain) / scale
     assert err.max() < 1e-12, f"max relative difference {err.max():.2e}"  # ~3e-14 seen
     # The final state too (xi, uheld, the delay line included), each x/y pair on its scale.
-    pairs = np.repeat(np.abs(np.delete(plain_state, lay.S_CLOCK)).reshape(-1, 2).max(axis=1), 2)
-    diff = np.abs(np.delete(quant_state - plain_state, lay.S_CLOCK))
+    singles = [lay.S_CLOCK, lay.S_DET, lay.S_TRESET, lay.S_NRESET]  # not x/y pairs
+    pairs = np.repeat(np.abs(np.delete(plain_state, singles)).reshape(-1, 2).max(axis=1), 2)
+    diff = np.abs(np.delete(quant_state - plain_state, singles))
     state_err = np.where(pairs > 0, diff / np.where(pairs > 0, pairs, 1.0), diff)  # ubuf: 0
     assert state_err.max() < 1e-12, f"final state: {state_err.max():.2e}"
     assert quant_state[lay.S_CLOCK] == plain_state[lay.S_CLOCK]
