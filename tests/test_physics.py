@@ -143,3 +143,31 @@ def test_divergence_before_the_filter_lag_has_passed():
     res = run(short_scenario(**{"simulation.runaway_m": 1.0000001e-6}))
     assert res.status == "diverged" and res.steps < 515
     assert res.metrics["angle_error_std_deg"] is None
+
+
+@pytest.mark.parametrize(
+    ("c", "split"), [(2.0, 0.0), (0.0, 2.0e4), (2.0, 2.0e4)], ids=["cross-damping", "stiffness-split", "both"]
+)
+def test_residual_imperfections_turn_the_orbit_as_the_averaged_equations_say(c, split):
+    # docs/observability.md rests on this first-order (averaging) result: in the closed loop
+    # x'' + w0^2 x = -dK x - dD x', an orbit x = a cos, y = b sin turns (eq. 11) at
+    #   D = -(c/2)(a^2 + b^2)/(a^2 - b^2) + (k2 - k1) a b / (2 w0 (a^2 - b^2))
+    # for a cross damping c (dD = [[0, c], [c, 0]]) and a stiffness split k2 - k1
+    # (dK = diag(k1, k2)): exactly as a rate -D would. Checked on scipy's integrator.
+    from scipy.integrate import solve_ivp
+
+    w0, a, b, t_end = 2 * math.pi * 3200.0, 1.0, 0.4, 0.02
+    k1, k2 = -split / 2, split / 2
+    stiff = np.array([[w0**2 + k1, 0.0], [0.0, w0**2 + k2]])
+    damp = np.array([[0.0, c], [c, 0.0]])
+
+    def f(_t, s):
+        return np.r_[s[2:], -stiff @ s[:2] - damp @ s[2:]]
+
+    t = np.linspace(0.0, t_end, 2001)
+    sol = solve_ivp(f, (0.0, t_end), [a, 0.0, 0.0, b * w0], method="DOP853", t_eval=t, rtol=1e-10, atol=1e-12)
+    x, y, vx, vy = sol.y
+    theta = 0.5 * np.unwrap(np.arctan2(2 * (w0**2 * x * y + vx * vy), w0**2 * (x * x - y * y) + vx**2 - vy**2))
+    slope = np.polyfit(t, theta, 1)[0]
+    expected = -(c / 2) * (a * a + b * b) / (a * a - b * b) + (k2 - k1) * a * b / (2 * w0 * (a * a - b * b))
+    assert slope == pytest.approx(expected, rel=0.02)  # measured within 0.1 %

@@ -1,0 +1,151 @@
+"""How well can any observer know the orbit's rotation bias? A Cramer-Rao bound.
+
+    python scripts/observability.py            # the table of docs/observability.md
+    python scripts/observability.py --T 0.1    # a shorter record
+
+The angle error of the paper's case is, in the end, a drift of the orbit: whatever the
+controller leaves uncancelled turns it like a rate would. To first order (averaging, checked in
+tests/test_physics.py) a cross damping c and a stiffness split k2 - k1, both in the orbit's
+frame (residuals per unit mass), turn an orbit x = a cos w0 t, y = b sin w0 t at
+
+    D = -(c/2) (a^2 + b^2)/(a^2 - b^2) + (k2 - k1) a b / (2 w0 (a^2 - b^2))     (rad/s)
+
+and a constant rate does the same. This script asks how precisely velocity readings can pin
+D down, with the rate unknown: the Cramer-Rao bound on D in the converged closed loop
+
+    x'' + w0^2 x = 2 Omega J x' - dK x - dD x' + d(1/m) beta / m0
+
+whose unknowns are the initial state (4), the seven residuals dK (3), dD (3), d(1/m), and a
+constant Omega. The velocity sensitivities are integrated exactly (matrix exponential, input
+held over a sample) along the nominal orbit plus the beta response; the Fisher matrix is
+summed over the samples and inverted. An optional prior (20 % of each parameter, the paper's
+initial error) is added to it. This bound leaves out the start-up transient, where the
+controller still works with wrong estimates and the motion is richer: what an observer can do
+better than the bound it owes to those first milliseconds.
+
+The bound is a property of the excitation and the noise, not of an observer: no observer, the
+paper's or ours, can beat it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+M = 1.8e-7  # kg, Table 1
+PER_MASS = np.array([63.96, 95.92, 12.78, 3.6e-6, 4.5e-6, 3.6e-7]) / M  # kxx..dxy over m
+W0 = 2 * math.pi * 3200.0
+FS = 200e3
+SIGMA = 2e-5  # m/s per sample
+
+
+def rotation_bias_bound(
+    duration: float = 0.5,
+    a: float = 1e-6,
+    b: float = 0.3e-6,
+    force: float = 7.27e-6,
+    force_hz: float = 500.0,
+    prior: np.ndarray | None = None,
+    sigma: float = SIGMA,
+) -> dict[str, float]:
+    """Cramer-Rao bounds (standard deviations) for the rate, the residuals and the bias D.
+
+    Parameters
+    ----------
+    duration : float
+        Length of the record (s).
+    a, b : float
+        Semi-axes of the orbit, along x and y (m).
+    force, force_hz : float
+        The excitation beta on both axes, in phase (N, Hz).
+    prior : numpy.ndarray, optional
+        Prior standard deviations of the seven residuals (kxx/m, kyy/m, kxy/m, dxx/m, dyy/m,
+        dxy/m in s^-2 and s^-1, then 1/m in 1/kg).
+    sigma : float
+        Velocity noise per sample (m/s).
+
+    Returns
+    -------
+    dict
+        ``bias`` (rad/s, the bound on D), ``omega`` (rad/s), and the seven residuals.
+    """
+    n = int(round(duration * FS))
+    dt = 1.0 / FS
+    t = np.arange(n) * dt
+    wb = 2 * math.pi * force_hz
+    resp = force / M / (W0**2 - wb**2)  # steady beta response of the compensated loop
+    x = a * np.cos(W0 * t) + resp * np.sin(wb * t)
+    y = b * np.sin(W0 * t) + resp * np.sin(wb * t)
+    vx = -a * W0 * np.sin(W0 * t) + resp * wb * np.cos(wb * t)
+    vy = b * W0 * np.cos(W0 * t) + resp * wb * np.cos(wb * t)
+    beta = force * np.sin(wb * t)
+
+    A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-(W0**2), 0, 0, 0], [0, -(W0**2), 0, 0]], dtype=float)
+    big = np.zeros((8, 8))
+    big[:4, :4], big[:4, 4:] = A, np.eye(4)
+    phi, gam = expm(A * dt), expm(big * dt)[:4, 4:]
+    # Accelerations per unit change of each unknown (columns 4..11; 0..3 the initial state).
+    reg = np.zeros((n, 2, 8))
+    reg[:, 0, 0], reg[:, 1, 1] = -x, -y
+    reg[:, 0, 2], reg[:, 1, 2] = -y, -x
+    reg[:, 0, 3], reg[:, 1, 4] = -vx, -vy
+    reg[:, 0, 5], reg[:, 1, 5] = -vy, -vx
+    reg[:, 0, 6] = reg[:, 1, 6] = beta
+    reg[:, 0, 7], reg[:, 1, 7] = 2 * vy, -2 * vx  # Omega
+    sens = np.zeros((4, 12))
+    sens[:, :4] = np.eye(4)
+    fisher = np.zeros((12, 12))
+    drive = np.zeros((4, 12))
+    for k in range(n):
+        h = sens[2:4]
+        fisher += h.T @ h
+        drive[2:4, 4:] = reg[k]
+        sens = phi @ sens + gam @ drive
+    fisher /= sigma**2
+    if prior is not None:
+        fisher[4:11, 4:11] += np.diag(1.0 / np.asarray(prior, dtype=float) ** 2)
+    d = np.sqrt(np.diag(fisher))
+    cov = np.linalg.inv(fisher / np.outer(d, d)) / np.outer(d, d)
+    grad = np.zeros(12)
+    grad[4] = -a * b / (2 * W0 * (a * a - b * b))  # k1 = dkxx
+    grad[5] = -grad[4]  # k2 = dkyy
+    grad[9] = -0.5 * (a * a + b * b) / (a * a - b * b)  # c = ddxy
+    sd = np.sqrt(np.diag(cov))
+    names = ("kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m")
+    return {"bias": float(np.sqrt(grad @ cov @ grad)), "omega": float(sd[11]), **dict(zip(names, sd[4:11]))}
+
+
+def ramp_std_deg(bias: float, window: float = 0.5) -> float:
+    """The angle-error std a constant drift ``bias`` (rad/s) gives over a window (deg)."""
+    return math.degrees(bias) * window / math.sqrt(12.0)
+
+
+CASES = {
+    "paper's beta (500 Hz, 7.27e-6 N), b = 0.3 a": {},
+    "paper's beta, b = 0.5 a": {"b": 0.5e-6},
+    "paper's beta, b = 0.065 a (the Lyapunov run's orbit)": {"b": 0.065e-6},
+    "3.9 kHz tone, 1.6e-5 N, b = 0.2 a (configs/paper_tone_3k9.yaml)": {
+        "b": 0.2e-6, "force": 1.6e-5, "force_hz": 3900.0},
+}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--T", type=float, default=0.5, help="record length (s), default 0.5")
+    args = parser.parse_args()
+    prior = 0.2 * np.r_[PER_MASS, 1.0 / M]
+    print(f"Cramer-Rao bound of the rotation bias D over {args.T:g} s, 20 um/s noise at 200 kHz")
+    print("| excitation and orbit | prior | bound on D (rad/s) | as an angle-error std over 0.5 s (deg) |")
+    print("|---|---|---|---|")
+    for label, kw in CASES.items():
+        for with_prior in (False, True):
+            res = rotation_bias_bound(duration=args.T, prior=prior if with_prior else None, **kw)
+            tag = "20 % of each parameter" if with_prior else "none"
+            print(f"| {label} | {tag} | {res['bias']:.3g} | {ramp_std_deg(res['bias']):.3g} |")
+
+
+if __name__ == "__main__":
+    main()
