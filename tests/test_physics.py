@@ -167,7 +167,8 @@ def test_residual_imperfections_turn_the_orbit_as_the_averaged_equations_say(c, 
     t = np.linspace(0.0, t_end, 2001)
     sol = solve_ivp(f, (0.0, t_end), [a, 0.0, 0.0, b * w0], method="DOP853", t_eval=t, rtol=1e-10, atol=1e-12)
     x, y, vx, vy = sol.y
-    theta = 0.5 * np.unwrap(np.arctan2(2 * (w0**2 * x * y + vx * vy), w0**2 * (x * x - y * y) + vx**2 - vy**2))
+    num, den = 2 * (w0**2 * x * y + vx * vy), w0**2 * (x * x - y * y) + vx**2 - vy**2
+    theta = 0.5 * np.unwrap(np.arctan2(num, den))
     slope = np.polyfit(t, theta, 1)[0]
     expected = -(c / 2) * (a * a + b * b) / (a * a - b * b) + (k2 - k1) * a * b / (2 * w0 * (a * a - b * b))
     assert slope == pytest.approx(expected, rel=0.02)  # measured within 0.1 %
