@@ -1,7 +1,8 @@
 """How well can any observer know the orbit's rotation bias? A Cramer-Rao bound.
 
-    python scripts/observability.py            # the table of docs/observability.md
-    python scripts/observability.py --T 0.1    # a shorter record
+    python scripts/observability.py                       # the table of docs/observability.md
+    python scripts/observability.py --T 0.1               # a shorter record
+    python scripts/observability.py --run runs/paper.h5   # along a run's own trajectory
 
 The angle error of the paper's case is, in the end, a drift of the orbit: whatever the
 controller leaves uncancelled turns it like a rate would. To first order (averaging, checked in
@@ -23,8 +24,15 @@ initial error) is added to it. This bound leaves out the start-up transient, whe
 controller still works with wrong estimates and the motion is richer: what an observer can do
 better than the bound it owes to those first milliseconds.
 
-The bound is a property of the excitation and the noise, not of an observer: no observer, the
-paper's or ours, can beat it.
+``--run`` takes the transient into account: the bound along a run's recorded trajectory
+(true states and control, from an HDF5 file with full-rate traces), in the open-loop view in
+which the control is a known input. The unknowns are then the true parameters, and D follows
+from the estimation errors through the controller: a residual dK = -(error of K/m) +
+eps (K/m - w0^2), dD = -(error of D/m) + eps D/m, eps the relative error of 1/m, rotated into
+the orbit's frame at the end of the record.
+
+The bounds are properties of the excitation, the noise and the trajectory, not of an
+observer: no observer on the same data can beat them.
 """
 
 from __future__ import annotations
@@ -118,6 +126,70 @@ def rotation_bias_bound(
     return {"bias": float(np.sqrt(grad @ cov @ grad)), "omega": float(sd[11]), **dict(zip(names, sd[4:11]))}
 
 
+def trajectory_bound(path: str, t0: float = 0.0, t1: float = 0.5, sigma: float = SIGMA) -> dict:
+    """The bound on D along a recorded run (see the module docstring), over [t0, t1).
+
+    Returns ``bias`` (rad/s), ``omega`` (rad/s), the orbit at t1 (``theta_deg``, ``q_over_e``)
+    and the relative bound of 1/m (``inv_m_rel``).
+    """
+    import h5py
+
+    k_true = np.array([[PER_MASS[0], PER_MASS[2]], [PER_MASS[2], PER_MASS[1]]])
+    d_true = np.array([[PER_MASS[3], PER_MASS[5]], [PER_MASS[5], PER_MASS[4]]])
+    with h5py.File(path, "r") as f:
+        t = f["time"][:]
+        i0, i1 = t.searchsorted(t0), t.searchsorted(t1)
+        x, y, vx, vy, ux, uy = (f[k][i0:i1] for k in ("x", "y", "vx", "vy", "ux", "uy"))
+    dt = 1.0 / FS
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2:, :2], A[2:, 2:] = -k_true, -d_true
+    big = np.zeros((8, 8))
+    big[:4, :4], big[:4, 4:] = A, np.eye(4)
+    phi, gam = expm(A * dt), expm(big * dt)[:4, 4:]
+    # Unknowns: initial state (4), kxx/m, kyy/m, kxy/m, dxx/m, dyy/m, dxy/m, 1/m, Omega.
+    sens, fisher, drive = np.zeros((4, 12)), np.zeros((12, 12)), np.zeros((4, 12))
+    sens[:, :4] = np.eye(4)
+    for k in range(x.size):
+        h = sens[2:4]
+        fisher += h.T @ h
+        drive[2, 4:] = (-x[k], 0.0, -y[k], -vx[k], 0.0, -vy[k], ux[k], 2 * vy[k])
+        drive[3, 4:] = (0.0, -y[k], -x[k], 0.0, -vy[k], -vx[k], uy[k], -2 * vx[k])
+        sens = phi @ sens + gam @ drive
+    fisher /= sigma**2
+    d = np.sqrt(np.diag(fisher))
+    cov = np.linalg.inv(fisher / np.outer(d, d)) / np.outer(d, d)
+
+    # The orbit over the last 2 ms: orientation, then semi-axes from E and Q.
+    w = slice(-400, None)
+    r = (W0**2 * (x[w] ** 2 - y[w] ** 2) + vx[w] ** 2 - vy[w] ** 2).mean()
+    s = (2 * (W0**2 * x[w] * y[w] + vx[w] * vy[w])).mean()
+    theta = 0.5 * math.atan2(s, r)
+    e = (W0**2 * (x[w] ** 2 + y[w] ** 2) + vx[w] ** 2 + vy[w] ** 2).mean()
+    q = (2 * W0 * (x[w] * vy[w] - y[w] * vx[w])).mean()
+    s2, p2 = e / W0**2, abs(q) / W0**2
+    a = math.sqrt((s2 + math.sqrt(max(s2 * s2 - p2 * p2, 0.0))) / 2)
+    b = math.sqrt(max(s2 - a * a, 1e-30))
+    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+
+    def drift(err: np.ndarray) -> float:
+        """D for estimation errors (K/m: 3, D/m: 3, 1/m relative)."""
+        dk = np.array([[err[0], err[2]], [err[2], err[1]]])
+        dd = np.array([[err[3], err[5]], [err[5], err[4]]])
+        ko = rot.T @ (-dk + err[6] * (k_true - W0**2 * np.eye(2))) @ rot
+        do = rot.T @ (-dd + err[6] * d_true) @ rot
+        return -(do[0, 1] / 2) * (a * a + b * b) / (a * a - b * b) + (ko[1, 1] - ko[0, 0]) * a * b / (
+            2 * W0 * (a * a - b * b))
+
+    grad = np.zeros(12)
+    for j in range(7):
+        unit = np.zeros(7)
+        unit[j] = 1.0
+        grad[4 + j] = drift(unit) * (M if j == 6 else 1.0)  # 1/m: eps = error * m
+    return {"bias": float(np.sqrt(grad @ cov @ grad)), "omega": float(np.sqrt(cov[11, 11])),
+            "theta_deg": math.degrees(theta), "q_over_e": q / e, "inv_m_rel": float(np.sqrt(cov[10, 10]) * M)}
+
+
 def ramp_std_deg(bias: float, window: float = 0.5) -> float:
     """The angle-error std a constant drift ``bias`` (rad/s) gives over a window (deg)."""
     return math.degrees(bias) * window / math.sqrt(12.0)
@@ -135,7 +207,16 @@ CASES = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--T", type=float, default=0.5, help="record length (s), default 0.5")
+    parser.add_argument("--run", help="an HDF5 run file (full-rate traces): the bound along it")
+    parser.add_argument("--t0", type=float, default=0.0, help="with --run: start of the record (s)")
     args = parser.parse_args()
+    if args.run:
+        res = trajectory_bound(args.run, args.t0, args.T)
+        print(f"{args.run}, {args.t0:g}-{args.T:g} s: orbit at the end {res['theta_deg']:.1f} deg, "
+              f"Q/E {res['q_over_e']:.3f}; bound on D {res['bias']:.3g} rad/s "
+              f"(an angle-error std over 0.5 s of {ramp_std_deg(res['bias']):.3g} deg); "
+              f"bound on 1/m {res['inv_m_rel']:.2g} relative")
+        return
     prior = 0.2 * np.r_[PER_MASS, 1.0 / M]
     print(f"Cramer-Rao bound of the rotation bias D over {args.T:g} s, 20 um/s noise at 200 kHz")
     print("| excitation and orbit | prior | bound on D (rad/s) | as an angle-error std over 0.5 s (deg) |")
