@@ -19,7 +19,8 @@ augmented error. It starts from the paper's 20 % initial errors (``--offset 1.2`
 full 200k samples without diverging. ``sampled`` is the same in sampled mode with one sample
 of computation delay, prediction, sinc correction and 16-bit converters (DAC +-1e-4 N, ADC
 +-0.05 m/s); ``plant-options`` the same, continuous, with ideal compensation and the
-centrifugal and angular-acceleration terms. The other cases keep the earlier tuning (Omega
+centrifugal and angular-acceleration terms; ``detector`` the same with the change detector
+on (resets on the start-up transient). The other cases keep the earlier tuning (Omega
 scale 1000 rad/s, Gamma0 = 1e-3 I, Q on Omega only, W = 1e4, no augmented error, no fading);
 from 20 % off, ``ls-filtered`` and ``position`` outgrow the 1 mm runaway limit after ~3200
 samples, so give them ``--offset 1.05`` (the arithmetic per sample is the same).
@@ -64,6 +65,7 @@ BASES = {
 CASES = {name: (name, ()) for name in BASES}
 CASES["sampled"] = ("augmented", ("-S", "1", "-P", "-I", "-Q", "16"))
 CASES["plant-options"] = ("augmented", ("-T", "-C", "-A"))
+CASES["detector"] = ("augmented", ("-D",))
 # The converter ranges of step_ref.c's -Q: N; m/s (velocity measurement); m (position).
 DAC_FS, ADC_FS_VEL, ADC_FS_POS = 1e-4, 0.05, 2e-6
 
@@ -165,7 +167,7 @@ def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
     p[lay.P_DT] = dt
     p[lay.P_SUB] = sub
     p[lay.P_RUNAWAY] = 1e-3
-    apply_flags(lay, p, flags, meas_pos)
+    apply_flags(lay, p, flags, meas_pos, noise_sd)
 
     t = np.arange(2 * n * sub + 1) * (dt / sub / 2.0)
     exo = np.empty((t.size, 3))
@@ -183,7 +185,7 @@ def make_case(lay, n, sub, case, offset, seed=2011, noise="gauss"):
     return p, exo, noise, state, gamma
 
 
-def apply_flags(lay, p, flags, meas_pos):
+def apply_flags(lay, p, flags, meas_pos, noise_sd):
     """Set in ``p`` what step_ref.c's option flags set (see its header).
 
     Parameters
@@ -193,9 +195,11 @@ def apply_flags(lay, p, flags, meas_pos):
     p : numpy.ndarray
         Parameter vector, changed in place.
     flags : sequence of str
-        ``-S DELAY``, ``-P``, ``-I``, ``-Q BITS``, ``-T``, ``-C``, ``-A``.
+        ``-S DELAY``, ``-P``, ``-I``, ``-Q BITS``, ``-T``, ``-C``, ``-A``, ``-D``.
     meas_pos : int
         Selects the ADC's range (position or velocity).
+    noise_sd : float
+        The noise std per sample (the detector's normalisation).
     """
     switches = {
         "-P": lay.P_PREDICT,
@@ -216,6 +220,10 @@ def apply_flags(lay, p, flags, meas_pos):
             p[lay.P_DAC_FS], p[lay.P_ADC_FS] = DAC_FS, adc_fs
             p[lay.P_DAC_LSB] = 2.0 * DAC_FS / 2.0**nbits
             p[lay.P_ADC_LSB] = 2.0 * adc_fs / 2.0**nbits
+        elif flag == "-D":  # as step_ref.c sets it (and tests/test_kernel_reference.py)
+            p[lay.P_DET_GAIN], p[lay.P_DET_THRESH], p[lay.P_DET_HOLD] = 0.05, 30.0, 2e-3
+            p[lay.P_DET_INVVAR] = 1.0 / (2.0 * noise_sd**2)
+            p[lay.P_RESET : lay.P_RESET + 8] = np.r_[1.0, np.full(7, 1e-4)]
         elif flag in switches:
             p[switches[flag]] = 1.0
         else:
@@ -290,9 +298,13 @@ def check_c(exe, core, lay, steps, sub, case, offset):
         return f"skipped: the C loop has {c_state.size} states, gyrocli/_layout.py {lay.NS}"
     p, exo, noise, state, gamma = make_case(lay, steps, sub, case, offset, noise="splitmix")
     k_status, _, _ = core.simulate(p, exo, noise, state, gamma, np.empty((0, lay.NT)), 1)
-    # x/y pairs share a scale (all but the clock: states 0-51 and 53-70 come in pairs).
-    pairs = np.delete(np.abs(state), lay.S_CLOCK).reshape(-1, 2).max(axis=1)
-    scale = np.insert(np.repeat(pairs, 2), lay.S_CLOCK, abs(state[lay.S_CLOCK]))
+    # x/y pairs share a scale (states 0-51 and 53-70 come in pairs); the clock and the
+    # detector's three entries each have their own.
+    single = [lay.S_CLOCK, lay.S_DET, lay.S_TRESET, lay.S_NRESET]
+    pairs = np.repeat(np.delete(np.abs(state), single).reshape(-1, 2).max(axis=1), 2)
+    scale = np.empty(lay.NS)
+    scale[np.setdiff1d(np.arange(lay.NS), single)] = pairs
+    scale[single] = np.abs(state[single])
     scale[lay.S_THETA] = np.abs(state[lay.S_THETA])
     d = np.sqrt(np.abs(np.diag(gamma.reshape(8, 8))))
     return (

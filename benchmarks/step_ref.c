@@ -4,12 +4,13 @@
  * The same sample step as gyrocli/_core.pyx: in sampled mode first step 0 (the ADC reading,
  * the innovation held over the sample, the control law on the estimate -- optionally
  * predicted (d + 1/2) dt ahead and sinc-corrected -- through the DAC and the computation delay
- * line into uheld), then an optional least-squares update of Gamma (with the process noise on
- * entries 1..7 fading as exp(-clock/P_QDECAY)), then `sub` classical RK4 sub-steps of the
- * 71-state right-hand side (plant with the optional centrifugal and angular-acceleration
+ * line into uheld), then the optional change detector (docs/kernel.md step 0b), then an
+ * optional least-squares update of Gamma (with the process noise on entries 1..7 fading as
+ * exp(-(clock - treset)/P_QDECAY)), then `sub` classical RK4 sub-steps of the
+ * 74-state right-hand side (plant with the optional centrifugal and angular-acceleration
  * terms, observer, estimates, the eight regressor filters, the augmented-error filter xi; the
- * clock, uheld and the delay line are constant inside RK4), then clock += dt and the
- * divergence check on all 71 states. It exists to tell how far the Cython kernel is from
+ * clock, uheld, the delay line and the detector are constant inside RK4), then clock += dt
+ * and the divergence check on all 74 states. It exists to tell how far the Cython kernel is from
  * straightforward C compiled with -O3, so it is written the obvious way: small loops, no hand
  * vectorisation.
  *
@@ -20,7 +21,7 @@
  * Build and run:
  *     gcc -O3 -o step_ref step_ref.c -lm
  *     ./step_ref [-n STEPS] [-s SUB] [-c CASE] [-e OFFSET] [-S DELAY] [-P] [-I] [-Q BITS]
- *                [-T] [-C] [-A] [-d]
+ *                [-T] [-C] [-A] [-D] [-d]
  * CASE is augmented (default: the scenario's defaults, gyrocli/config.py: Omega scale 1 rad/s,
  * Gamma0 = diag(1, 1e-6 x7), Q = [1e4, 1e-3 x7] fading with P_QDECAY = 0.1 s, W = 1/(sigma^2
  * dt), filtered direction on the augmented error), or one of the earlier tuning's cases
@@ -32,6 +33,8 @@
  *     -Q BITS   sampled: BITS-bit DAC over +-DAC_FS and ADC over +-ADC_FS (below)
  *     -T        ideal compensation (P_USE_TRUE)
  *     -C, -A    plant's centrifugal term; angular-acceleration term
+ *     -D        the change detector: 20-sample window, threshold 30, hold-off 2 ms, a reset
+ *               adding [1, 1e-4 x7] to Gamma's diagonal (tests/test_kernel_reference.py)
  * Prints one line
  *     ns_per_step=... steps=... status=... checksum=...
  * and with -d also the final state and Gamma (%.17g), which the Python side can compare with
@@ -45,7 +48,7 @@
 #include <string.h>
 #include <time.h>
 
-#define NS 71
+#define NS 74
 #define NTH 8
 #define NG 64
 #define S_AUG 48   /* xi: epx, epy, evx, evy of the augmented-error filter */
@@ -53,6 +56,9 @@
 #define S_UHELD 53 /* sampled mode: the control (ux, uy) the DAC holds over the sample */
 #define S_UBUF 55  /* sampled mode: the delay line, MAXDELAY pairs, oldest first */
 #define MAXDELAY 8
+#define S_DET 71    /* change detector: averaged normalised innovation power */
+#define S_TRESET 72 /* time of the last reset; the fading counts from it */
+#define S_NRESET 73 /* resets so far */
 
 /* Converter ranges of -Q (the Python side uses the same): N, m/s, m. */
 #define DAC_FS 1e-4
@@ -76,6 +82,7 @@ typedef struct {
     int use_true, centrifugal, angacc;
     int sampled, delay, predict, sinc;
     double dac_lsb, dac_fs, adc_lsb, adc_fs;
+    double det_gain, det_thresh, det_hold, det_invvar, reset[NTH];
 } params;
 
 /* Feedback of the control law on a state estimate (eq. 5 without beta). */
@@ -208,7 +215,7 @@ static void rhs(const params *P, const double *X, double omega, double omdot, do
     for (int j = 0; j < NTH; j++)
         r[j] = P->filtered ? zx[j] * P->wx * ex + zy[j] * P->wy * ey
                            : psix[j] * ex + psiy[j] * ey;
-    /* clock, uheld and the delay line change once per sample, outside RK4 */
+    /* clock, uheld, the delay line and the detector change once per sample, outside RK4 */
     for (int j = S_CLOCK; j < NS; j++)
         dX[j] = 0.0;
 
@@ -249,7 +256,7 @@ static void gamma_update(const params *P, const double *X, double *G)
     }
     const double det = m00 * m11 - m01 * m10;
     const double i00 = m11 / det, i01 = -m01 / det, i10 = -m10 / det, i11 = m00 / det;
-    const double fade = P->qdecay > 0.0 ? exp(-X[S_CLOCK] / P->qdecay) : 1.0;
+    const double fade = P->qdecay > 0.0 ? exp(-(X[S_CLOCK] - X[S_TRESET]) / P->qdecay) : 1.0;
     for (int i = 0; i < NTH; i++) {
         for (int j = i; j < NTH; j++) {
             const double corr = gx[i] * (i00 * gx[j] + i01 * gy[j])
@@ -310,6 +317,20 @@ static void sample_start(const params *P, double *X, double bx, double by, doubl
     }
 }
 
+/* The change detector on the innovation (ex, ey) of the sample: 1 at a reset. */
+static int change_detected(const params *P, double *X, double ex, double ey)
+{
+    if (P->det_gain <= 0.0)
+        return 0;
+    X[S_DET] += P->det_gain * ((ex * ex + ey * ey) * P->det_invvar - X[S_DET]);
+    if (X[S_DET] > P->det_thresh && X[S_CLOCK] - X[S_TRESET] > P->det_hold) {
+        X[S_TRESET] = X[S_CLOCK];
+        X[S_NRESET] += 1.0;
+        return 1;
+    }
+    return 0;
+}
+
 /* Runs n samples; returns the status and sets *steps_done. */
 static int simulate(const params *P, const double *exo, const double *noise, long n,
                     double *X, double *G, long *steps_done)
@@ -323,6 +344,12 @@ static int simulate(const params *P, const double *exo, const double *noise, lon
             const double *e = exo + 3 * (2 * k * P->sub); /* the sample instant */
             sample_start(P, X, e[1], e[2], nx, ny, &hx, &hy);
         }
+        /* the innovation of the reading: held in sampled mode, else reading minus estimate */
+        const double ex = P->sampled ? hx : (P->meas_pos ? X[0] + nx - X[4] : X[2] + nx - X[6]);
+        const double ey = P->sampled ? hy : (P->meas_pos ? X[1] + ny - X[5] : X[3] + ny - X[7]);
+        if (change_detected(P, X, ex, ey))
+            for (int j = 0; j < NTH; j++)
+                G[j * NTH + j] += P->reset[j] * P->mask[j];
         if (P->gain_ls)
             gamma_update(P, X, G);
         for (int i = 0; i < P->sub; i++) {
@@ -432,7 +459,7 @@ int main(int argc, char **argv)
     int sub = 1, dump = 0, gain_ls = 1, filtered = 1, meas_pos = 0, defaults = 1;
     double offset = 1.2;
     int sampled = 0, delay = 0, predict = 0, sinc = 0, qbits = 0;
-    int use_true = 0, centrifugal = 0, angacc = 0;
+    int use_true = 0, centrifugal = 0, angacc = 0, detector = 0;
     for (int a = 1; a < argc; a++) {
         if (!strcmp(argv[a], "-n") && a + 1 < argc) {
             n = atol(argv[++a]);
@@ -464,6 +491,8 @@ int main(int argc, char **argv)
             centrifugal = 1;
         } else if (!strcmp(argv[a], "-A")) {
             angacc = 1;
+        } else if (!strcmp(argv[a], "-D")) {
+            detector = 1;
         } else if (!strcmp(argv[a], "-d")) {
             dump = 1;
         } else {
@@ -489,6 +518,14 @@ int main(int argc, char **argv)
     P.use_true = use_true;
     P.centrifugal = centrifugal;
     P.angacc = angacc;
+    if (detector) {
+        P.det_gain = 0.05;
+        P.det_thresh = 30.0;
+        P.det_hold = 2e-3;
+        P.det_invvar = 1.0 / (2.0 * noise_sd * noise_sd);
+        for (int j = 0; j < NTH; j++)
+            P.reset[j] = j == 0 ? 1.0 : 1e-4;
+    }
 
     /* Inputs precomputed outside the timed loop, as the kernel receives them from Python. */
     const long nexo = 2 * n * sub + 1;
