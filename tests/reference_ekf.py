@@ -14,10 +14,23 @@ import numpy as np
 
 from gyrocli import _layout as lay
 
-try:  # the change detector is shared with the Lyapunov loop: one reference of it
+# The change detector is shared with the Lyapunov loop: one reference of it, loaded from this
+# folder whichever way this module was (pytest, ``tests.`` package, or a file path).
+try:
     from tests.reference_stepper import Params, change_detected
 except ImportError:
-    from reference_stepper import Params, change_detected
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    _spec = importlib.util.spec_from_file_location(
+        "reference_stepper", Path(__file__).resolve().parent / "reference_stepper.py"
+    )
+    _stepper = sys.modules.get("reference_stepper")
+    if _stepper is None:
+        _stepper = sys.modules["reference_stepper"] = importlib.util.module_from_spec(_spec)
+        _spec.loader.exec_module(_stepper)  # registered first: its dataclasses look it up
+    Params, change_detected = _stepper.Params, _stepper.change_detected
 
 NE = 13
 
