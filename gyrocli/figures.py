@@ -330,10 +330,12 @@ def shade(ax, span: tuple[float, float] | None, label: str | None = None, color:
         ax.axvspan(span[0], span[1], color=color, alpha=0.6, lw=0, zorder=0, label=label)
 
 
-def mark_events(ax, events: Sequence[float]) -> None:
-    """Vertical lines at parameter events."""
+def mark_events(ax, events: Sequence[float], reset: float | None = None) -> None:
+    """Vertical lines at parameter events, and at the change detector's first reset."""
     for j, te in enumerate(events):
         ax.axvline(te, color="purple", ls="-.", lw=1.0, label="parameter event" if j == 0 else None)
+    if reset is not None:
+        ax.axvline(reset, color="purple", ls=":", lw=1.0, label=f"gain re-opened at {reset:.4g} s")
 
 
 def robust_limits(y: np.ndarray, q: float = 0.999, pad: float = 0.1) -> tuple[float, float] | None:
@@ -510,7 +512,7 @@ def fig_parameters(
                 lw=1.2,
                 label=f"ours: converged at {ours_conv:.3g} s" if labels else None,
             )
-        mark_events(ax, d.events)
+        mark_events(ax, d.events, d.metrics.get("first_reset_s"))
 
     ax = axes[0]
     om_hat = np.degrees(d.traces["omega_hat"])
@@ -922,8 +924,10 @@ def fig_angle(
     )
     a_ierr.axhline(0, color="k", lw=0.5)
     a_ierr.set_ylabel("angle error (deg)")
+    reset = d.metrics.get("first_reset_s")
+    reset = reset if reset is not None and t0 <= reset <= t1 else None
     for ax in (a_ang, a_int, a_err, a_ierr):
-        mark_events(ax, [e for e in d.events if t0 <= e <= t1])
+        mark_events(ax, [e for e in d.events if t0 <= e <= t1], reset)
         ax.grid(True, lw=0.3)
         ax.legend(fontsize=7.5, loc="best")
         ax.set_xlim(t0, t1)
