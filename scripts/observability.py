@@ -3,6 +3,7 @@
     python scripts/observability.py                       # the table of docs/observability.md
     python scripts/observability.py --T 0.1               # a shorter record
     python scripts/observability.py --run runs/paper.h5   # along a run's own trajectory
+    python scripts/observability.py --run runs/paper.h5 --rate-block 0.01   # rate not constant
 
 The angle error of the paper's case is, in the end, a drift of the orbit: whatever the
 controller leaves uncancelled turns it like a rate would. To first order (averaging, checked in
@@ -126,11 +127,17 @@ def rotation_bias_bound(
     return {"bias": float(np.sqrt(grad @ cov @ grad)), "omega": float(sd[11]), **dict(zip(names, sd[4:11]))}
 
 
-def trajectory_bound(path: str, t0: float = 0.0, t1: float = 0.5, sigma: float = SIGMA) -> dict:
+def trajectory_bound(
+    path: str, t0: float = 0.0, t1: float = 0.5, sigma: float = SIGMA, rate_block_s: float | None = None
+) -> dict:
     """The bound on D along a recorded run (see the module docstring), over [t0, t1).
 
-    Returns ``bias`` (rad/s), ``omega`` (rad/s), the orbit at t1 (``theta_deg``, ``q_over_e``)
-    and the relative bound of 1/m (``inv_m_rel``).
+    ``rate_block_s`` lets the rate change: one unknown per block of that length instead of
+    one constant. An observer that is to follow the paper's 10 Hz rate cannot assume it
+    constant for much longer than 10-20 ms, and what it can know of D is then less.
+
+    Returns ``bias`` (rad/s), ``omega`` (rad/s, the first block's), the orbit at t1
+    (``theta_deg``, ``q_over_e``) and the relative bound of 1/m (``inv_m_rel``).
     """
     import h5py
 
@@ -147,14 +154,20 @@ def trajectory_bound(path: str, t0: float = 0.0, t1: float = 0.5, sigma: float =
     big = np.zeros((8, 8))
     big[:4, :4], big[:4, 4:] = A, np.eye(4)
     phi, gam = expm(A * dt), expm(big * dt)[:4, 4:]
-    # Unknowns: initial state (4), kxx/m, kyy/m, kxy/m, dxx/m, dyy/m, dxy/m, 1/m, Omega.
-    sens, fisher, drive = np.zeros((4, 12)), np.zeros((12, 12)), np.zeros((4, 12))
+    # Unknowns: initial state (4), kxx/m, kyy/m, kxy/m, dxx/m, dyy/m, dxy/m, 1/m, then the
+    # rate: one constant, or one per block.
+    blocks = 1 if rate_block_s is None else max(1, int(round((t1 - t0) / rate_block_s)))
+    npar = 11 + blocks
+    block = (np.arange(x.size) * blocks) // max(x.size, 1)
+    sens, fisher, drive = np.zeros((4, npar)), np.zeros((npar, npar)), np.zeros((4, npar))
     sens[:, :4] = np.eye(4)
     for k in range(x.size):
         h = sens[2:4]
         fisher += h.T @ h
-        drive[2, 4:] = (-x[k], 0.0, -y[k], -vx[k], 0.0, -vy[k], ux[k], 2 * vy[k])
-        drive[3, 4:] = (0.0, -y[k], -x[k], 0.0, -vy[k], -vx[k], uy[k], -2 * vx[k])
+        drive[2:4, 11:] = 0.0
+        drive[2, 4:11] = (-x[k], 0.0, -y[k], -vx[k], 0.0, -vy[k], ux[k])
+        drive[3, 4:11] = (0.0, -y[k], -x[k], 0.0, -vy[k], -vx[k], uy[k])
+        drive[2, 11 + block[k]], drive[3, 11 + block[k]] = 2 * vy[k], -2 * vx[k]
         sens = phi @ sens + gam @ drive
     fisher /= sigma**2
     d = np.sqrt(np.diag(fisher))
@@ -181,7 +194,7 @@ def trajectory_bound(path: str, t0: float = 0.0, t1: float = 0.5, sigma: float =
         return -(do[0, 1] / 2) * (a * a + b * b) / (a * a - b * b) + (ko[1, 1] - ko[0, 0]) * a * b / (
             2 * W0 * (a * a - b * b))
 
-    grad = np.zeros(12)
+    grad = np.zeros(npar)
     for j in range(7):
         unit = np.zeros(7)
         unit[j] = 1.0
@@ -209,10 +222,14 @@ def main() -> None:
     parser.add_argument("--T", type=float, default=0.5, help="record length (s), default 0.5")
     parser.add_argument("--run", help="an HDF5 run file (full-rate traces): the bound along it")
     parser.add_argument("--t0", type=float, default=0.0, help="with --run: start of the record (s)")
+    parser.add_argument("--rate-block", type=float, default=None,
+                        help="with --run: the rate is one unknown per block of this length (s)")
     args = parser.parse_args()
     if args.run:
-        res = trajectory_bound(args.run, args.t0, args.T)
-        print(f"{args.run}, {args.t0:g}-{args.T:g} s: orbit at the end {res['theta_deg']:.1f} deg, "
+        res = trajectory_bound(args.run, args.t0, args.T, rate_block_s=args.rate_block)
+        rate = "constant" if args.rate_block is None else f"free in {args.rate_block:g} s blocks"
+        print(f"{args.run}, {args.t0:g}-{args.T:g} s, rate {rate}: "
+              f"orbit at the end {res['theta_deg']:.1f} deg, "
               f"Q/E {res['q_over_e']:.3f}; bound on D {res['bias']:.3g} rad/s "
               f"(an angle-error std over 0.5 s of {ramp_std_deg(res['bias']):.3g} deg); "
               f"bound on 1/m {res['inv_m_rel']:.2g} relative")
