@@ -171,6 +171,15 @@ def test_change_detector_stays_quiet_without_a_change():
         assert metrics["resets"] == 0, observer
 
 
+def test_a_detector_that_does_not_fire_changes_nothing():
+    # It only watches: without a reset the run is the same to the bit.
+    on = run(short_scenario(**{"observer.change_detection.enabled": True})).metrics
+    off = run(short_scenario()).metrics
+    assert on["resets"] == 0
+    for key in ("angle_error_std_deg", "omega_error_std_dps", "param_rel_error"):
+        assert on[key] == off[key], key
+
+
 def test_reset_lets_the_estimates_follow_the_jump():
     # 50-100 ms after the jump dxx (along the orbit, which lies near x) is back within 2 % of
     # its doubled value, and dxx and dxy are at least 3 times closer than with the faded gain
