@@ -359,14 +359,16 @@ static int simulate(const params *P, const double *exo, const double *noise, lon
             const double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h;
             const double d1 = (e2[0] - e0[0]) / h;
             const double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h;
+            /* entries from S_CLOCK on do not change inside RK4: copied, not combined */
+            for (int j = S_CLOCK; j < NS; j++) tmp[j] = X[j];
             rhs(P, X, e0[0], d0, e0[1], e0[2], nx, ny, hx, hy, G, k1);
-            for (int j = 0; j < NS; j++) tmp[j] = X[j] + 0.5 * h * k1[j];
+            for (int j = 0; j < S_CLOCK; j++) tmp[j] = X[j] + 0.5 * h * k1[j];
             rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, hx, hy, G, k2);
-            for (int j = 0; j < NS; j++) tmp[j] = X[j] + 0.5 * h * k2[j];
+            for (int j = 0; j < S_CLOCK; j++) tmp[j] = X[j] + 0.5 * h * k2[j];
             rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, hx, hy, G, k3);
-            for (int j = 0; j < NS; j++) tmp[j] = X[j] + h * k3[j];
+            for (int j = 0; j < S_CLOCK; j++) tmp[j] = X[j] + h * k3[j];
             rhs(P, tmp, e2[0], d2, e2[1], e2[2], nx, ny, hx, hy, G, k4);
-            for (int j = 0; j < NS; j++)
+            for (int j = 0; j < S_CLOCK; j++)
                 X[j] += (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]);
         }
         X[S_CLOCK] += P->dt;

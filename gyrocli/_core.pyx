@@ -397,17 +397,21 @@ cdef inline void rk4(const Params* P, double* X, const double* e0, const double*
     cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
     cdef double d1 = (e2[0] - e0[0]) / h
     cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
+    # Entries from S_CLOCK on (clock, held control, delay line, detector) have a zero
+    # derivative inside RK4: they are copied once, not combined four times.
+    for i in range(S_CLOCK, NS):
+        tmp[i] = X[i]
     rhs(P, X, e0[0], d0, e0[1], e0[2], nx, ny, G, k1)
-    for i in range(NS):
+    for i in range(S_CLOCK):
         tmp[i] = X[i] + 0.5 * h * k1[i]
     rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, G, k2)
-    for i in range(NS):
+    for i in range(S_CLOCK):
         tmp[i] = X[i] + 0.5 * h * k2[i]
     rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, G, k3)
-    for i in range(NS):
+    for i in range(S_CLOCK):
         tmp[i] = X[i] + h * k3[i]
     rhs(P, tmp, e2[0], d2, e2[1], e2[2], nx, ny, G, k4)
-    for i in range(NS):
+    for i in range(S_CLOCK):
         X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
