@@ -845,3 +845,82 @@ def simulate_ekf(const double[::1] p, const double[:, ::1] exo, const double[:, 
         for j in range(E.n):
             cov[E.n * i + j] = C[NE * i + j]
     return status, steps, t_end - t_start
+
+
+# =============================================================================================
+# Start-up fit (observer.startup_fit_s; gyrocli/startup_fit.py): the plant of eq. 1 driven by
+# a known control, integrated with its sensitivities to the 12 unknowns (initial state, seven
+# parameters, a constant rate) by classical RK4, the control at the stages given.
+# =============================================================================================
+
+cdef inline void fit_rhs(const double* q, const double* Z, double ux, double uy,
+                         double* D) noexcept nogil:
+    # Z is 4 x 13 row-major: column 0 the state, 1..12 the sensitivities.
+    cdef double kxx = q[4], kyy = q[5], kxy = q[6], dxx = q[7], dyy = q[8], dxy = q[9]
+    cdef double inv_m = q[10], om = q[11]
+    cdef double x, y, vx, vy
+    cdef int j
+    for j in range(13):
+        D[j] = Z[26 + j]
+        D[13 + j] = Z[39 + j]
+        D[26 + j] = -kxx * Z[j] - kxy * Z[13 + j] - dxx * Z[26 + j] + (2.0 * om - dxy) * Z[39 + j]
+        D[39 + j] = -kxy * Z[j] - kyy * Z[13 + j] - (dxy + 2.0 * om) * Z[26 + j] - dyy * Z[39 + j]
+    x = Z[0]; y = Z[13]; vx = Z[26]; vy = Z[39]
+    D[26] += inv_m * ux
+    D[39] += inv_m * uy
+    # The regressors: d(acceleration)/d(unknown) at the state, into columns 5..12.
+    D[26 + 5] -= x
+    D[26 + 7] -= y
+    D[26 + 8] -= vx
+    D[26 + 10] -= vy
+    D[26 + 11] += ux
+    D[26 + 12] += 2.0 * vy
+    D[39 + 6] -= y
+    D[39 + 7] -= x
+    D[39 + 9] -= vy
+    D[39 + 10] -= vx
+    D[39 + 11] += uy
+    D[39 + 12] -= 2.0 * vx
+
+
+def fit_sensitivities(const double[::1] q, const double[:, ::1] u, const double[:, ::1] umid,
+                      double dt, double[:, ::1] v, double[:, :, ::1] sv):
+    """Velocities ``v`` (n, 2) and their sensitivities ``sv`` (n, 2, 12) of the fit's model.
+
+    ``q``: x0 (4), kxx/m, kyy/m, kxy/m, dxx/m, dyy/m, dxy/m, 1/m, Omega. ``u`` (n + 1, 2): the
+    control at the samples; ``umid`` (n, 2): at the half-samples.
+    """
+    cdef Py_ssize_t n = v.shape[0], k
+    if q.shape[0] != 12 or u.shape[0] != n + 1 or umid.shape[0] != n or sv.shape[0] != n:
+        raise ValueError("fit_sensitivities: inconsistent shapes")
+    cdef double Z[52]
+    cdef double T[52]
+    cdef double k1[52]
+    cdef double k2[52]
+    cdef double k3[52]
+    cdef double k4[52]
+    cdef int i, j
+    for i in range(52):
+        Z[i] = 0.0
+    for i in range(4):
+        Z[13 * i] = q[i]
+        Z[13 * i + 1 + i] = 1.0
+    with nogil:
+        for k in range(n):
+            v[k, 0] = Z[26]
+            v[k, 1] = Z[39]
+            for j in range(12):
+                sv[k, 0, j] = Z[27 + j]
+                sv[k, 1, j] = Z[40 + j]
+            fit_rhs(&q[0], Z, u[k, 0], u[k, 1], k1)
+            for i in range(52):
+                T[i] = Z[i] + 0.5 * dt * k1[i]
+            fit_rhs(&q[0], T, umid[k, 0], umid[k, 1], k2)
+            for i in range(52):
+                T[i] = Z[i] + 0.5 * dt * k2[i]
+            fit_rhs(&q[0], T, umid[k, 0], umid[k, 1], k3)
+            for i in range(52):
+                T[i] = Z[i] + dt * k3[i]
+            fit_rhs(&q[0], T, u[k + 1, 0], u[k + 1, 1], k4)
+            for i in range(52):
+                Z[i] = Z[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])

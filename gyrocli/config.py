@@ -304,6 +304,12 @@ class Observer(_Block):
     change_detection: ChangeDetection = Field(
         default_factory=ChangeDetection, description="innovation-triggered reset of the adaptation gain"
     )
+    startup_fit_s: NonNegative = Field(
+        0.0,
+        description="start-up fit (beyond the paper): at this time a batch Gauss-Newton fit of the "
+        "plant to the readings so far, assuming the rate constant meanwhile, replaces the "
+        "estimates and their gain, and the parameters stop adapting (s); 0: off",
+    )
     initial_state: Literal["measured", "zero", "true"] = Field(
         "measured",
         description="initial state estimate: measured velocity and zero position, all zero, "
@@ -418,6 +424,12 @@ class Scenario(_Block):
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
         sim, p = self.simulation, self.plant
+        fit = self.observer.startup_fit_s
+        if fit > 0 and (sim.mode != "continuous" or self.noise.measurement != "velocity"):
+            raise ValueError("observer.startup_fit_s: needs continuous control and velocity readings")
+        if fit >= sim.duration:
+            if fit > 0:
+                raise ValueError(f"observer.startup_fit_s: {fit:g} s is not inside the run")
         nyquist = sim.sample_rate / 2
         natural = max(math.sqrt(p.kxx / p.m), math.sqrt(p.kyy / p.m)) / (2 * math.pi)
         tones = [self.excitation.x.frequency_hz, self.excitation.y.frequency_hz]

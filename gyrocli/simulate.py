@@ -243,6 +243,10 @@ def run(
         step = _core.simulate
     rng = noise_stream(sc.seed if seed is None else seed)
     changes = _breakpoints(sc, n_total)
+    fit_at = int(round(sc.observer.startup_fit_s * fs))
+    if fit_at:
+        changes = sorted(set(changes) | {fit_at})
+    fit_record: list[np.ndarray] = []  # the start-up fit's readings and control
     varying = sorted({ev.parameter for ev in sc.plant.events} | {d.parameter for d in sc.plant.drift})
 
     sos = lowpass(sc.angle.order, sc.angle.cutoff_hz, fs)
@@ -268,6 +272,7 @@ def run(
     rate_angle = 0.0  # integral of the estimated rate (rad)
     truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
     kernel_seconds = 0.0
+    fit_rms = None
     reset_times: list[float] = []  # detected changes (observer.change_detection)
     status_code, steps = L.STATUS_OK, 0
     sub = sim.substeps
@@ -286,6 +291,10 @@ def run(
         kernel_seconds += secs
         if state[L.S_NRESET] > resets_before:  # the kernel keeps the last reset of the chunk
             reset_times.append(float(state[L.S_TRESET]))
+        if k0 < fit_at:
+            fit_record.append(np.array(trace[:done, 16:20]))  # ux, uy, zx, zy
+            if k0 + done == fit_at and status_code == L.STATUS_OK:
+                fit_rms = _startup_fit(sc, p, state, gamma, np.concatenate(fit_record), dt)
         # One signal per row, contiguous: every step below reads whole rows.
         tr = trace[:done].T
 
@@ -403,6 +412,7 @@ def run(
         "converged": bool(converged),
         "convergence_time_s": finite_or_none(conv_time) if converged else None,
         # Change detection: how many resets, and when the first came (the detection delay).
+        "startup_fit_rms_um_s": None if fit_rms is None else fit_rms * 1e6,
         "resets": int(state[L.S_NRESET]),
         "first_reset_s": reset_times[0] if reset_times else None,
         "lag_s": lag,
@@ -471,6 +481,39 @@ def _allan_summary(curves: dict) -> dict:
             out[f"{name}_min_tau_s"] = float(curves[name]["tau_s"][i])
             out[f"{name}_adev_first_dps"] = float(dev[0])
     return out
+
+
+# After the start-up fit the fading clocks read this long ago: exp(-1e9 s / tau) is 0.
+FADED_S = 1.0e9
+
+
+def _startup_fit(sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarray,
+                 record: np.ndarray, dt: float) -> float:
+    """Fit the plant to the record so far and hand the result to the observer, in place.
+
+    The estimates become the fit's; the gain (Gamma, or the EKF's rate and parameter block)
+    its covariance. The parameters are calibrated now: the fading clock is set far back, so
+    their process noise (and the EKF's fading memory) has faded out, while the rate keeps
+    its own; a change the detector sees restarts the clock as usual. Returns the fit's RMS
+    residual (m/s).
+    """
+    from .startup_fit import fit
+
+    scale = p[L.P_S : L.P_S + 8]
+    theta, cov, rms = fit(record[:-1, 2:4], record[:, 0:2], dt, state[L.S_THETA].copy(), scale)
+    adapt = p[L.P_MASK : L.P_MASK + 8] > 0
+    state[L.S_THETA] = np.where(adapt, theta, state[L.S_THETA])
+    cov = cov * np.outer(adapt, adapt)
+    if sc.observer.kind == "ekf":
+        nf = int(p[L.E_N])
+        c = gamma.reshape(nf, nf)
+        c[4:12, :] = 0.0
+        c[:, 4:12] = 0.0
+        c[4:12, 4:12] = cov
+    else:
+        gamma[:] = cov.ravel()
+    state[L.S_TRESET] = state[L.S_CLOCK] - FADED_S
+    return rms
 
 
 def _breakpoints(sc: Scenario, n_total: int) -> list[int]:

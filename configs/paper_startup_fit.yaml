@@ -1,0 +1,66 @@
+# The paper's case with a start-up fit (beyond the paper): at 0.45 s, a batch Gauss-Newton fit
+# of the plant to the readings so far (the rate assumed constant meanwhile: here it is zero
+# until 0.5 s) replaces the Lyapunov observer's estimates and gain; the parameters then stop
+# adapting and the rate goes on alone. Why: docs/observability.md (the start-up transient
+# carries what the data say about the orbit's drift, and the online observer forgets it).
+# Measured over 20 seeds: angle error std 0.132 deg median [p95 0.269], against 0.81 [1.08]
+# without the fit; `gyro sweep configs/sweep_startup_fit.yaml` varies the fit time.
+name: paper_startup_fit
+description: >
+  The paper's case (section 5) with a start-up fit of the plant at 0.45 s, before the rate
+  begins.
+seed: 1
+plant:
+  m: 1.8e-7        # kg
+  kxx: 63.96       # N/m
+  kyy: 95.92       # N/m
+  kxy: 12.78       # N/m
+  dxx: 3.6e-6      # N s/m
+  dyy: 4.5e-6      # N s/m
+  dxy: 3.6e-7      # N s/m
+  orbit:           # not given in the paper: a 1 um ellipse, velocity amplitude near full scale
+    semi_major: 1.0e-6
+    semi_minor: 0.3e-6
+    inclination_deg: 0.0
+noise:
+  measurement: velocity
+  sigma: 2.0e-5    # m/s, "0.1 % FSO"
+rate:
+  kind: paper
+  start_s: 0.5
+  amplitude_dps: 200.0
+  frequency_hz: 10.0
+excitation:
+  x: {amplitude_n: 7.27e-6, frequency_hz: 500.0, phase_deg: 0.0}
+  y: {amplitude_n: 7.27e-6, frequency_hz: 500.0, phase_deg: 0.0}
+observer:
+  kind: lyapunov
+  initial_error: 0.2   # all eight estimates 20 % off, as the paper's Fig. 7 starts
+  # Not given by the paper (l31, l42 "can be any positive numbers"); chosen by gain sweeps
+  # (configs/sweep_gains.yaml and the record in the README): a lower gain on the x axis, and
+  # a strong random walk on the damping terms, fading over 0.1 s, so that they can move at all.
+  l31: 5.0e3          # 1/s
+  l42: 1.0e4          # 1/s
+  process_noise: {omega: 1.0e4, dxx_m: 1.0, dyy_m: 1.0, dxy_m: 1.0}   # scaled units per s
+  process_noise_decay_s: 0.1
+  startup_fit_s: 0.45   # the fit's record: 0-0.45 s, during which the rate must be constant
+controller:
+  w0_hz: 3200.0
+angle:
+  order: 5
+  cutoff_hz: 200.0
+  lag_compensation: true
+simulation:
+  duration: 1.0
+  sample_rate: 200000.0
+  substeps: 1
+metrics:
+  angle_window: [0.5, 1.0]
+  param_window: [0.7, 1.0]
+  state_window: [0.005, 0.01]
+output:
+  decimate: 1
+reference:
+  source: "Chi & Chen, Meas. Sci. Technol. 22 (2011) 055201, section 5 (the paper's figures, without a fit)"
+  metrics:
+    angle_error_std_deg: 0.23
