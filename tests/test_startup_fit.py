@@ -91,6 +91,17 @@ def test_fit_is_handed_to_the_observer():
         assert errs[name] < 0.03 and errs[name] < online[name], (name, errs[name], online[name])
 
 
+def test_fit_is_handed_to_the_ekf_too():
+    # The EKF gets the fit as its rate and parameter block: the run goes on, calibrated.
+    over = {"simulation.duration": 0.06, "metrics.param_window": [0.05, 0.06], "observer.kind": "ekf",
+            "metrics.angle_window": [0.05, 0.06], "metrics.state_window": [0.005, 0.01],
+            "observer.startup_fit_s": 0.05}
+    metrics = run(load_scenario(PAPER, over)[0]).metrics
+    assert metrics["status"] == "ok" and metrics["startup_fit_rms_um_s"] == pytest.approx(20.0, rel=0.05)
+    for name in ("m", "kxx", "kyy", "kxy"):
+        assert metrics["param_rel_error"][name] < 1e-3, name
+
+
 def test_paper_case_with_the_fit_beats_the_papers_angle_error():
     # configs/paper_startup_fit.yaml, seed 1: measured 0.083 deg (0.132 median over 20 seeds).
     sc = load_scenario(PAPER.parent / "paper_startup_fit.yaml", {"output.traces": False})[0]
