@@ -137,18 +137,27 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     return p, state, gamma
 
 
+def assumed_noise(scenario: Scenario) -> float:
+    """The reading's noise std per sample the detector and the start-up fit judge against.
+
+    A noiseless run keeps the floor the least-squares weight uses, so that round-off never
+    looks like a change or a misfit.
+    """
+    sim = scenario.simulation
+    floor = scenario.observer.min_assumed_sigma
+    if scenario.noise.reference_rate_hz is not None:
+        floor *= math.sqrt(sim.sample_rate / scenario.noise.reference_rate_hz)
+    return max(scenario.noise.per_sample(sim.sample_rate), floor)
+
+
 def set_change_detection(p: np.ndarray, scenario: Scenario, initial_diagonal: np.ndarray) -> None:
     """Fill the change detector's entries of p; a reset adds inflation x initial_diagonal (8)."""
     cd, sim = scenario.observer.change_detection, scenario.simulation
     p[L.P_DET_GAIN : L.P_RESET + 8] = 0.0
     if not cd.enabled:
         return
-    # The noise power the innovation is compared with; a noiseless run keeps the floor the
-    # least-squares weight uses, so that round-off never looks like a change.
-    floor = scenario.observer.min_assumed_sigma
-    if scenario.noise.reference_rate_hz is not None:
-        floor *= math.sqrt(sim.sample_rate / scenario.noise.reference_rate_hz)
-    sigma = max(scenario.noise.per_sample(sim.sample_rate), floor)
+    # The noise power the innovation is compared with.
+    sigma = assumed_noise(scenario)
     p[L.P_DET_GAIN] = min(1.0, 1.0 / (cd.window_s * sim.sample_rate))
     p[L.P_DET_THRESH] = cd.threshold
     p[L.P_DET_HOLD] = cd.holdoff_s
@@ -272,7 +281,7 @@ def run(
     rate_angle = 0.0  # integral of the estimated rate (rad)
     truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
     kernel_seconds = 0.0
-    fit_rms = None
+    fit_rms, fit_taken = None, None
     reset_times: list[float] = []  # detected changes (observer.change_detection)
     status_code, steps = L.STATUS_OK, 0
     sub = sim.substeps
@@ -294,7 +303,7 @@ def run(
         if k0 < fit_at:
             fit_record.append(np.array(trace[:done, 16:20]))  # ux, uy, zx, zy
             if k0 + done == fit_at and status_code == L.STATUS_OK:
-                fit_rms = _startup_fit(sc, p, state, gamma, np.concatenate(fit_record), dt)
+                fit_rms, fit_taken = _startup_fit(sc, p, state, gamma, np.concatenate(fit_record), dt)
         # One signal per row, contiguous: every step below reads whole rows.
         tr = trace[:done].T
 
@@ -413,6 +422,7 @@ def run(
         "convergence_time_s": finite_or_none(conv_time) if converged else None,
         # Change detection: how many resets, and when the first came (the detection delay).
         "startup_fit_rms_um_s": None if fit_rms is None else fit_rms * 1e6,
+        "startup_fit_taken": fit_taken,
         "resets": int(state[L.S_NRESET]),
         "first_reset_s": reset_times[0] if reset_times else None,
         "lag_s": lag,
@@ -494,13 +504,21 @@ def _startup_fit(sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarr
     The estimates become the fit's; the gain (Gamma, or the EKF's rate and parameter block)
     its covariance. The parameters are calibrated now: the fading clock is set far back, so
     their process noise (and the EKF's fading memory) has faded out, while the rate keeps
-    its own; a change the detector sees restarts the clock as usual. Returns the fit's RMS
-    residual (m/s).
+    its own; a change the detector sees restarts the clock as usual.
+
+    A fit whose residual stands more than 5 standard errors above the noise does not explain
+    the record (the rate was not constant, say) and is not handed over: the observer goes on
+    as if there had been no fit. Returns the RMS residual (m/s) and whether it was taken.
     """
     from .startup_fit import fit
 
     scale = p[L.P_S : L.P_S + 8]
-    theta, cov, rms = fit(record[:-1, 2:4], record[:, 0:2], dt, state[L.S_THETA].copy(), scale)
+    readings = record[:-1, 2:4]
+    theta, cov, rms = fit(readings, record[:, 0:2], dt, state[L.S_THETA].copy(), scale)
+    # The mean square of k Gaussian residuals has a relative std sqrt(2/k): the RMS, half that.
+    limit = assumed_noise(sc) * (1.0 + 5.0 / math.sqrt(2.0 * readings.size))
+    if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(cov)) and rms <= limit):
+        return rms, False
     adapt = p[L.P_MASK : L.P_MASK + 8] > 0
     state[L.S_THETA] = np.where(adapt, theta, state[L.S_THETA])
     cov = cov * np.outer(adapt, adapt)
@@ -513,7 +531,7 @@ def _startup_fit(sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarr
     else:
         gamma[:] = cov.ravel()
     state[L.S_TRESET] = state[L.S_CLOCK] - FADED_S
-    return rms
+    return rms, True
 
 
 def _breakpoints(sc: Scenario, n_total: int) -> list[int]:

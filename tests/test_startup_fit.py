@@ -106,7 +106,23 @@ def test_paper_case_with_the_fit_beats_the_papers_angle_error():
     # configs/paper_startup_fit.yaml, seed 1: measured 0.083 deg (0.132 median over 20 seeds).
     sc = load_scenario(PAPER.parent / "paper_startup_fit.yaml", {"output.traces": False})[0]
     metrics = run(sc).metrics
+    assert metrics["startup_fit_taken"] is True
     assert metrics["angle_error_std_deg"] <= 0.23
+
+
+def test_a_fit_that_does_not_explain_the_record_is_not_taken():
+    # The rate starts at 0.4 s, inside the 0.45 s record: the constant-rate model leaves a
+    # residual 1 % above the noise (5 standard errors are 0.8 %), so the fit is refused and
+    # the run is the one without a fit, to the round-off of the streaming statistics (which
+    # sum in other chunks, since the fit time ends one). Taken, it would score 1.37 deg.
+    over = {"rate.start_s": 0.4, "output.traces": False}
+    fit_sc = load_scenario(PAPER.parent / "paper_startup_fit.yaml", over)[0]
+    plain = load_scenario(PAPER, over)[0]
+    refused, without = run(fit_sc).metrics, run(plain).metrics
+    assert refused["startup_fit_taken"] is False and refused["startup_fit_rms_um_s"] > 20.0
+    assert refused["angle_error_std_deg"] == pytest.approx(without["angle_error_std_deg"], rel=1e-12)
+    for name, value in without["param_rel_error"].items():
+        assert refused["param_rel_error"][name] == pytest.approx(value, rel=1e-12), name
 
 
 @pytest.mark.parametrize(
