@@ -427,9 +427,8 @@ class Scenario(_Block):
         fit = self.observer.startup_fit_s
         if fit > 0 and (sim.mode != "continuous" or self.noise.measurement != "velocity"):
             raise ValueError("observer.startup_fit_s: needs continuous control and velocity readings")
-        if fit >= sim.duration:
-            if fit > 0:
-                raise ValueError(f"observer.startup_fit_s: {fit:g} s is not inside the run")
+        if 0 < sim.duration <= fit:
+            raise ValueError(f"observer.startup_fit_s: {fit:g} s is not inside the run")
         nyquist = sim.sample_rate / 2
         natural = max(math.sqrt(p.kxx / p.m), math.sqrt(p.kyy / p.m)) / (2 * math.pi)
         tones = [self.excitation.x.frequency_hz, self.excitation.y.frequency_hz]

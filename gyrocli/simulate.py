@@ -91,11 +91,7 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
         # With the filtered direction Gamma is a Kalman covariance: W = 1/(sigma^2 dt).
         # A quieter sensor must not make the law more aggressive than it was tuned for:
         # the assumed noise never drops below observer.min_assumed_sigma.
-        noise = scenario.noise
-        floor = ob.min_assumed_sigma
-        if noise.reference_rate_hz is not None:  # the floor is a noise density too
-            floor *= math.sqrt(sim.sample_rate / noise.reference_rate_hz)
-        sigma = ob.assumed_sigma or max(noise.per_sample(sim.sample_rate), floor)
+        sigma = ob.assumed_sigma or assumed_noise(scenario)
         p[L.P_WX] = p[L.P_WY] = 1.0 / (sigma * sigma / sim.sample_rate)
     p[L.P_GAIN_LS] = float(ob.gain_law == "least_squares")
     p[L.P_FILTERED] = float(ob.update != "paper" or position)
@@ -138,10 +134,10 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def assumed_noise(scenario: Scenario) -> float:
-    """The reading's noise std per sample the detector and the start-up fit judge against.
-
-    A noiseless run keeps the floor the least-squares weight uses, so that round-off never
-    looks like a change or a misfit.
+    """The reading's noise std per sample the least-squares weight, the change detector and
+    the start-up fit assume: noise.sigma, never below observer.min_assumed_sigma (a noise
+    density too, with noise.reference_rate_hz), so that a noiseless run is not judged by
+    round-off.
     """
     sim = scenario.simulation
     floor = scenario.observer.min_assumed_sigma
