@@ -10,7 +10,8 @@ The model is the plant of eq. 1 with the control as a known input, the one the c
 applied (recorded at each sample and interpolated to the RK4 stages by 6-point Lagrange, the
 control being smooth between samples). Unknowns: the initial state, the seven parameters and
 a constant rate. Residuals: the velocity readings minus the model's. The sensitivities are
-integrated with the state by the same RK4.
+integrated with the state by the same RK4, in the kernel (``_core.fit_sensitivities``; its
+NumPy twin is ``tests/reference_fit.py``).
 """
 
 from __future__ import annotations
@@ -26,38 +27,6 @@ def _midpoints(u: np.ndarray) -> np.ndarray:
     padded = np.concatenate([u[:1], u[:1], u, u[-1:], u[-1:], u[-1:]])
     n = u.shape[0] - 1
     return np.ascontiguousarray(sum(w * padded[j : j + n] for j, w in enumerate(_MID)))
-
-
-def simulate_numpy(p: np.ndarray, u: np.ndarray, umid: np.ndarray, dt: float):
-    """Model velocities (n, 2) and sensitivities (n, 2, 12): the NumPy twin of the kernel's
-    ``fit_sensitivities``, for the tests."""
-    kxx, kyy, kxy, dxx, dyy, dxy, inv_m, om = p[4:]
-    a = np.array(
-        [[0, 0, 1, 0], [0, 0, 0, 1], [-kxx, -kxy, -dxx, 2 * om - dxy], [-kxy, -kyy, -dxy - 2 * om, -dyy]]
-    )
-    n = u.shape[0] - 1
-    z = np.zeros((4, 13))  # column 0 the state, 1..12 its sensitivities
-    z[:, 0] = p[:4]
-    z[:, 1:5] = np.eye(4)
-    v, sv = np.empty((n, 2)), np.empty((n, 2, 12))
-
-    def rhs(z, uu):
-        x = z[:, 0]
-        d = a @ z
-        d[2, 0] += inv_m * uu[0]
-        d[3, 0] += inv_m * uu[1]
-        d[2, 5:] += (-x[0], 0.0, -x[1], -x[2], 0.0, -x[3], uu[0], 2 * x[3])
-        d[3, 5:] += (0.0, -x[1], -x[0], 0.0, -x[3], -x[2], uu[1], -2 * x[2])
-        return d
-
-    for k in range(n):
-        v[k], sv[k] = z[2:4, 0], z[2:4, 1:]
-        k1 = rhs(z, u[k])
-        k2 = rhs(z + 0.5 * dt * k1, umid[k])
-        k3 = rhs(z + 0.5 * dt * k2, umid[k])
-        k4 = rhs(z + dt * k3, u[k + 1])
-        z = z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return v, sv
 
 
 def fit(
@@ -98,20 +67,22 @@ def fit(
     vs = max(float(np.abs(readings).max()), 1e-12)
     w = np.sqrt(max(abs(theta0[1]), 1.0))
     col = np.r_[vs / w, vs / w, vs, vs, scale[1:], scale[0]]
-    rms = np.inf
     from . import _core
 
     v, sv = np.empty((n, 2)), np.empty((n, 2, 12))
     control = np.ascontiguousarray(control, dtype=float)
-    for _ in range(iterations):
+    # `iterations` steps, then one more evaluation: the residual and the covariance returned
+    # are those of the estimate returned.
+    for step in range(iterations + 1):
         _core.fit_sensitivities(p, control, umid, dt, v, sv)
         r = (readings - v).ravel()
         jac = sv.reshape(2 * n, 12) * col
         normal = jac.T @ jac
+        if step == iterations:
+            break
         p = p + np.linalg.solve(normal, jac.T @ r) * col
-        rms = float(np.sqrt(np.mean(r * r)))
-    sigma2 = rms * rms
-    cov_p = np.linalg.inv(normal) * sigma2  # in the column-scaled coordinates
+    rms = float(np.sqrt(np.mean(r * r)))
+    cov_p = np.linalg.inv(normal) * rms * rms  # in the column-scaled coordinates
     order = [11, 4, 5, 6, 7, 8, 9, 10]  # kernel order: Omega, then the seven parameters
     theta = p[order]
     cs = col[order] / scale  # from column-scaled to the kernel's scaled coordinates

@@ -15,7 +15,12 @@ from gyrocli import _core
 from gyrocli import _layout as L
 from gyrocli.config import ScenarioError, load_scenario
 from gyrocli.simulate import kernel_inputs, run, true_theta
-from gyrocli.startup_fit import _midpoints, fit, simulate_numpy
+from gyrocli.startup_fit import _midpoints, fit
+
+try:  # ``python -m pytest`` from the repo root, or tests/ made a package
+    from tests.reference_fit import reference_fit_sensitivities
+except ImportError:  # pytest's default import mode puts tests/ itself on sys.path
+    from reference_fit import reference_fit_sensitivities
 
 
 def test_compiled_sensitivities_equal_the_numpy_twin():
@@ -25,7 +30,7 @@ def test_compiled_sensitivities_equal_the_numpy_twin():
     per_mass = np.array([63.96, 95.92, 12.78, 3.6e-6, 4.5e-6, 3.6e-7, 1.0]) / m
     q = np.r_[1e-6, 0.0, 0.0, 6e-3, per_mass, 0.3]
     mid = _midpoints(control)
-    v_ref, s_ref = simulate_numpy(q, control, mid, dt)
+    v_ref, s_ref = reference_fit_sensitivities(q, control, mid, dt)
     v, s = np.empty((n, 2)), np.empty((n, 2, 12))
     _core.fit_sensitivities(q, control, mid, dt, v, s)
     assert np.abs(v - v_ref).max() <= 1e-12 * np.abs(v_ref).max()
