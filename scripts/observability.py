@@ -51,6 +51,43 @@ FS = 200e3
 SIGMA = 2e-5  # m/s per sample
 
 
+def drift_rate(c: float, k1: float, k2: float, a: float, b: float) -> float:
+    """D (rad/s): the turn of an orbit x = a cos, y = b sin under a cross damping c and a
+    stiffness split k2 - k1 in its frame (per unit mass); first-order averaging."""
+    return -(c / 2) * (a * a + b * b) / (a * a - b * b) + (k2 - k1) * a * b / (2 * W0 * (a * a - b * b))
+
+
+def _inverse_fisher(A, x, y, vx, vy, input_x, input_y, blocks=1, sigma=SIGMA, prior=None):
+    """Covariance bound of the unknowns: initial state (4), kxx/m, kyy/m, kxy/m, dxx/m,
+    dyy/m, dxy/m, 1/m, then the rate (one per block), from velocity readings.
+
+    ``A`` is the 4 x 4 system the sensitivities follow, (x, y, vx, vy) the trajectory they
+    are taken along and ``input_*`` the force that 1/m multiplies; the regressors are held
+    over each sample (exact matrix exponential otherwise).
+    """
+    n, dt = x.size, 1.0 / FS
+    big = np.zeros((8, 8))
+    big[:4, :4], big[:4, 4:] = A, np.eye(4)
+    phi, gam = expm(A * dt), expm(big * dt)[:4, 4:]
+    npar = 11 + blocks
+    block = (np.arange(n) * blocks) // max(n, 1)
+    sens, fisher, drive = np.zeros((4, npar)), np.zeros((npar, npar)), np.zeros((4, npar))
+    sens[:, :4] = np.eye(4)
+    for k in range(n):
+        h = sens[2:4]
+        fisher += h.T @ h
+        drive[2:4, 11:] = 0.0
+        drive[2, 4:11] = (-x[k], 0.0, -y[k], -vx[k], 0.0, -vy[k], input_x[k])
+        drive[3, 4:11] = (0.0, -y[k], -x[k], 0.0, -vy[k], -vx[k], input_y[k])
+        drive[2, 11 + block[k]], drive[3, 11 + block[k]] = 2 * vy[k], -2 * vx[k]
+        sens = phi @ sens + gam @ drive
+    fisher /= sigma**2
+    if prior is not None:
+        fisher[4:11, 4:11] += np.diag(1.0 / np.asarray(prior, dtype=float) ** 2)
+    d = np.sqrt(np.diag(fisher))
+    return np.linalg.inv(fisher / np.outer(d, d)) / np.outer(d, d)
+
+
 def rotation_bias_bound(
     duration: float = 0.5,
     a: float = 1e-6,
@@ -82,8 +119,7 @@ def rotation_bias_bound(
         ``bias`` (rad/s, the bound on D), ``omega`` (rad/s), and the seven residuals.
     """
     n = int(round(duration * FS))
-    dt = 1.0 / FS
-    t = np.arange(n) * dt
+    t = np.arange(n) / FS
     wb = 2 * math.pi * force_hz
     resp = force / M / (W0**2 - wb**2)  # steady beta response of the compensated loop
     x = a * np.cos(W0 * t) + resp * np.sin(wb * t)
@@ -91,37 +127,13 @@ def rotation_bias_bound(
     vx = -a * W0 * np.sin(W0 * t) + resp * wb * np.cos(wb * t)
     vy = b * W0 * np.cos(W0 * t) + resp * wb * np.cos(wb * t)
     beta = force * np.sin(wb * t)
-
+    # The converged loop: an undamped isotropic oscillator at w0; 1/m acts on beta alone.
     A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-(W0**2), 0, 0, 0], [0, -(W0**2), 0, 0]], dtype=float)
-    big = np.zeros((8, 8))
-    big[:4, :4], big[:4, 4:] = A, np.eye(4)
-    phi, gam = expm(A * dt), expm(big * dt)[:4, 4:]
-    # Accelerations per unit change of each unknown (columns 4..11; 0..3 the initial state).
-    reg = np.zeros((n, 2, 8))
-    reg[:, 0, 0], reg[:, 1, 1] = -x, -y
-    reg[:, 0, 2], reg[:, 1, 2] = -y, -x
-    reg[:, 0, 3], reg[:, 1, 4] = -vx, -vy
-    reg[:, 0, 5], reg[:, 1, 5] = -vy, -vx
-    reg[:, 0, 6] = reg[:, 1, 6] = beta
-    reg[:, 0, 7], reg[:, 1, 7] = 2 * vy, -2 * vx  # Omega
-    sens = np.zeros((4, 12))
-    sens[:, :4] = np.eye(4)
-    fisher = np.zeros((12, 12))
-    drive = np.zeros((4, 12))
-    for k in range(n):
-        h = sens[2:4]
-        fisher += h.T @ h
-        drive[2:4, 4:] = reg[k]
-        sens = phi @ sens + gam @ drive
-    fisher /= sigma**2
-    if prior is not None:
-        fisher[4:11, 4:11] += np.diag(1.0 / np.asarray(prior, dtype=float) ** 2)
-    d = np.sqrt(np.diag(fisher))
-    cov = np.linalg.inv(fisher / np.outer(d, d)) / np.outer(d, d)
-    grad = np.zeros(12)
-    grad[4] = -a * b / (2 * W0 * (a * a - b * b))  # k1 = dkxx
-    grad[5] = -grad[4]  # k2 = dkyy
-    grad[9] = -0.5 * (a * a + b * b) / (a * a - b * b)  # c = ddxy
+    cov = _inverse_fisher(A, x, y, vx, vy, beta, beta, sigma=sigma, prior=prior)
+    grad = np.zeros(12)  # D by the residuals, orbit along x: k1 = dkxx, k2 = dkyy, c = ddxy
+    grad[4] = drift_rate(0.0, 1.0, 0.0, a, b)
+    grad[5] = drift_rate(0.0, 0.0, 1.0, a, b)
+    grad[9] = drift_rate(1.0, 0.0, 0.0, a, b)
     sd = np.sqrt(np.diag(cov))
     names = ("kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m")
     return {"bias": float(np.sqrt(grad @ cov @ grad)), "omega": float(sd[11]), **dict(zip(names, sd[4:11]))}
@@ -147,31 +159,12 @@ def trajectory_bound(
         t = f["time"][:]
         i0, i1 = t.searchsorted(t0), t.searchsorted(t1)
         x, y, vx, vy, ux, uy = (f[k][i0:i1] for k in ("x", "y", "vx", "vy", "ux", "uy"))
-    dt = 1.0 / FS
+    # The open-loop plant with the recorded control as a known input.
     A = np.zeros((4, 4))
     A[0, 2] = A[1, 3] = 1.0
     A[2:, :2], A[2:, 2:] = -k_true, -d_true
-    big = np.zeros((8, 8))
-    big[:4, :4], big[:4, 4:] = A, np.eye(4)
-    phi, gam = expm(A * dt), expm(big * dt)[:4, 4:]
-    # Unknowns: initial state (4), kxx/m, kyy/m, kxy/m, dxx/m, dyy/m, dxy/m, 1/m, then the
-    # rate: one constant, or one per block.
     blocks = 1 if rate_block_s is None else max(1, int(round((t1 - t0) / rate_block_s)))
-    npar = 11 + blocks
-    block = (np.arange(x.size) * blocks) // max(x.size, 1)
-    sens, fisher, drive = np.zeros((4, npar)), np.zeros((npar, npar)), np.zeros((4, npar))
-    sens[:, :4] = np.eye(4)
-    for k in range(x.size):
-        h = sens[2:4]
-        fisher += h.T @ h
-        drive[2:4, 11:] = 0.0
-        drive[2, 4:11] = (-x[k], 0.0, -y[k], -vx[k], 0.0, -vy[k], ux[k])
-        drive[3, 4:11] = (0.0, -y[k], -x[k], 0.0, -vy[k], -vx[k], uy[k])
-        drive[2, 11 + block[k]], drive[3, 11 + block[k]] = 2 * vy[k], -2 * vx[k]
-        sens = phi @ sens + gam @ drive
-    fisher /= sigma**2
-    d = np.sqrt(np.diag(fisher))
-    cov = np.linalg.inv(fisher / np.outer(d, d)) / np.outer(d, d)
+    cov = _inverse_fisher(A, x, y, vx, vy, ux, uy, blocks=blocks, sigma=sigma)
 
     # The orbit over the last 2 ms: orientation, then semi-axes from E and Q.
     w = slice(-400, None)
@@ -186,15 +179,14 @@ def trajectory_bound(
     rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
 
     def drift(err: np.ndarray) -> float:
-        """D for estimation errors (K/m: 3, D/m: 3, 1/m relative)."""
+        """D for estimation errors (K/m: 3, D/m: 3, 1/m relative), through the controller."""
         dk = np.array([[err[0], err[2]], [err[2], err[1]]])
         dd = np.array([[err[3], err[5]], [err[5], err[4]]])
         ko = rot.T @ (-dk + err[6] * (k_true - W0**2 * np.eye(2))) @ rot
         do = rot.T @ (-dd + err[6] * d_true) @ rot
-        return -(do[0, 1] / 2) * (a * a + b * b) / (a * a - b * b) + (ko[1, 1] - ko[0, 0]) * a * b / (
-            2 * W0 * (a * a - b * b))
+        return drift_rate(do[0, 1], ko[0, 0], ko[1, 1], a, b)
 
-    grad = np.zeros(npar)
+    grad = np.zeros(cov.shape[0])
     for j in range(7):
         unit = np.zeros(7)
         unit[j] = 1.0
