@@ -378,7 +378,9 @@ class Metrics(_Block):
         default_factory=lambda: ["m", "kxx", "kyy", "kxy"], description="parameters that must converge"
     )
     attribution: bool = Field(
-        False, description="also run with the true parameters in the controller and split the angle error"
+        False,
+        description="split the angle error exactly by what turns the orbit (parameters, state "
+        "estimates, excitation, readout), and rerun with the true parameters in the controller",
     )
     allan: bool = Field(False, description="overlapping Allan deviation of the angle and rate errors")
     allan_rate_hz: Positive = Field(

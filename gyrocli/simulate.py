@@ -24,6 +24,7 @@ from .angle import (
     orbit_angle,
     zero_phase,
 )
+from .attribution import Attribution
 from .config import PARAMETERS, Scenario, plant_at
 from .metrics import PARAM_NAMES, WindowStats, finite_or_none
 from .signals import draw_noise, exogenous, noise_stream
@@ -263,6 +264,11 @@ def run(
         lag += group_delay_at(band, sc.controller.w0_hz, fs)
     allan = _AllanSeries(sc) if sc.metrics.allan else None
     delay = int(round(lag * fs)) if sc.angle.lag_compensation else 0
+    split = None
+    if sc.metrics.attribution:
+        window = WindowStats(*sc.metrics.angle_window, fs)
+        split = Attribution(sos, w0, dt, delay, (window.i0, window.i1), sc.controller.use_true_parameters,
+                             sim.mode == "sampled")
     unwrap, lpf = Unwrapper(), CausalFilter(sos)
     acc = _Accumulators(sc)
     conv_names = set(sc.metrics.convergence_params)
@@ -345,6 +351,8 @@ def run(
         acc.angle_unc.add(k0, err)
         if allan is not None:
             allan.add(k0, measured - truth, omega_hat - omega_true)
+        if split is not None:
+            split.add(k0, tr, truth, measured, true_phys)
         acc.rate_int.add(k0, np.degrees(rate_int - truth))
         w = acc.omega.slice(k0, done)
         acc.omega.add(k0 + w.start, np.degrees(omega_hat[w] - omega_true[w]))
@@ -437,7 +445,7 @@ def run(
         extras["allan"] = allan.deviations()
         metrics["allan"] = _allan_summary(extras["allan"])
     if sc.metrics.attribution and status == "ok":
-        metrics["attribution"] = _attribution(sc, seed, metrics["angle_error_std_deg"])
+        metrics["attribution"] = {**split.result(), **_ideal_compensation(sc, seed)}
     # The angle offset (the initial inclination) is arbitrary: the stored measured angle is
     # shifted so that its mean error over the window is zero, as the metrics assume.
     traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0) if dec else {}
@@ -456,24 +464,15 @@ def run(
     return result
 
 
-def _attribution(sc: Scenario, seed, total: float | None) -> dict:
-    """Split the angle error: the same run with the true parameters in the controller keeps
-    only the state-estimation part (the paper's section 6 side experiment); the rest, in
-    quadrature, is the part the parameter errors cause."""
+def _ideal_compensation(sc: Scenario, seed) -> dict:
+    """The paper's section 6 side experiment: the same run (same noise) with the true
+    parameters in the controller."""
     ideal_sc = sc.model_copy(deep=True)
     ideal_sc.controller.use_true_parameters = True
     ideal_sc.metrics.attribution = False
     ideal_sc.metrics.allan = False
     ideal_sc.output.traces = False
-    ideal = run(ideal_sc, seed=seed).metrics["angle_error_std_deg"]
-    part = None
-    if total is not None and ideal is not None:
-        part = math.sqrt(max(total * total - ideal * ideal, 0.0))
-    return {
-        "ideal_compensation_angle_error_std_deg": ideal,
-        "parameter_part_deg": part,
-        "state_part_deg": ideal,
-    }
+    return {"ideal_compensation_angle_error_std_deg": run(ideal_sc, seed=seed).metrics["angle_error_std_deg"]}
 
 
 def _allan_summary(curves: dict) -> dict:

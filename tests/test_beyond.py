@@ -92,12 +92,36 @@ def test_use_true_parameters_is_the_true_cancellation_on_estimated_states():
     np.testing.assert_allclose(tr["ux"], ux, rtol=1e-9, atol=1e-15)
 
 
-def test_attribution_splits_the_error():
+def test_attribution_splits_the_error_exactly():
     res = run(short_scenario(**{"metrics.attribution": True}))
-    a = res.metrics["attribution"]
-    total = res.metrics["angle_error_std_deg"]
-    assert a["state_part_deg"] == a["ideal_compensation_angle_error_std_deg"] > 0
-    assert a["parameter_part_deg"] == pytest.approx(math.sqrt(max(total**2 - a["state_part_deg"] ** 2, 0)))
+    a, total = res.metrics["attribution"], res.metrics["angle_error_std_deg"]
+    parts = a["parts"]
+    # The split is of the very error the metrics score, and the shares add up to one.
+    assert a["total_std_deg"] == pytest.approx(total, rel=1e-9)
+    assert sum(p["share"] for p in parts.values()) == pytest.approx(1.0, abs=1e-9)
+    # The named terms explain it: what is left is a small fraction (continuous mode).
+    assert parts["rest"]["std_deg"] < 0.02 * total
+    assert parts["parameters"]["std_deg"] > 0.1 * total  # the start-up's estimates are off
+    # The paper's side experiment, run beside it with the same noise.
+    assert a["ideal_compensation_angle_error_std_deg"] > 0
+
+
+def test_attribution_with_true_parameters_has_no_parameter_part():
+    res = run(short_scenario(**{"metrics.attribution": True, "controller.use_true_parameters": True}))
+    parts = res.metrics["attribution"]["parts"]
+    assert parts["parameters"]["std_deg"] == 0.0
+    assert parts["rest"]["std_deg"] < 0.02 * res.metrics["angle_error_std_deg"]
+    assert parts["position_estimate"]["std_deg"] > 0
+
+
+def test_attribution_in_sampled_mode_puts_the_hold_in_the_excitation_part():
+    cont = run(short_scenario(**{"metrics.attribution": True}))
+    held = run(short_scenario(**{"metrics.attribution": True, "simulation.mode": "sampled",
+                                 "simulation.predict": True, "simulation.sinc_correction": True}))
+    c, h = cont.metrics["attribution"]["parts"], held.metrics["attribution"]["parts"]
+    assert held.metrics["attribution"]["total_std_deg"] == pytest.approx(held.metrics["angle_error_std_deg"], rel=1e-9)
+    assert h["excitation"]["std_deg"] > 3 * c["excitation"]["std_deg"]
+    assert h["rest"]["std_deg"] < 0.05 * held.metrics["angle_error_std_deg"]
 
 
 def test_bandpass_flow_adds_its_lag_and_still_measures():

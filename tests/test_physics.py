@@ -172,3 +172,36 @@ def test_residual_imperfections_turn_the_orbit_as_the_averaged_equations_say(c, 
     slope = np.polyfit(t, theta, 1)[0]
     expected = -(c / 2) * (a * a + b * b) / (a * a - b * b) + (k2 - k1) * a * b / (2 * w0 * (a * a - b * b))
     assert slope == pytest.approx(expected, rel=0.02)  # measured within 0.1 %
+
+
+@pytest.mark.parametrize("force", ["cross-damping", "stiffness", "coriolis"])
+def test_turn_rate_integrates_to_the_change_of_the_eq11_angle(force):
+    # metrics.attribution integrates each force's turn_rate; the sum must be the orbit's
+    # actual turn. Reference: scipy's integrator with the force, and eq. 11 on its solution.
+    from scipy.integrate import simpson, solve_ivp
+
+    from gyrocli.attribution import turn_rate
+
+    w0, omega = 2 * math.pi * 3200.0, 3.0
+
+    def accel(s):
+        x, y, vx, vy = s
+        if force == "cross-damping":
+            return -20.0 * vy, -20.0 * vx
+        if force == "stiffness":
+            return -3.0e6 * y, -3.0e6 * x - 5.0e6 * y
+        return 2 * omega * vy, -2 * omega * vx
+
+    def f(_t, s):
+        ax, ay = accel(s)
+        return np.r_[s[2:], -(w0**2) * s[0] + ax, -(w0**2) * s[1] + ay]
+
+    t = np.linspace(0.0, 0.01, 40001)
+    sol = solve_ivp(f, (0.0, t[-1]), [1.0, 0.1, 0.0, 0.3 * w0], method="DOP853", t_eval=t, rtol=1e-11, atol=1e-13)
+    x, y, vx, vy = sol.y
+    theta = 0.5 * np.unwrap(np.arctan2(2 * (w0**2 * x * y + vx * vy), w0**2 * (x * x - y * y) + vx**2 - vy**2))
+    turned = simpson(turn_rate(x, y, vx, vy, *accel(sol.y), w0), x=t)
+    assert abs(theta[-1] - theta[0]) > 1e-3  # the force does turn the orbit
+    assert turned == pytest.approx(theta[-1] - theta[0], rel=1e-5)
+    if force == "coriolis":  # and a rate turns it at -Omega, on average
+        assert turned / t[-1] == pytest.approx(-omega, rel=0.02)

@@ -1,0 +1,235 @@
+"""Exact attribution of the angle error to what turns the orbit (``metrics.attribution``).
+
+The controller makes the loop x'' + w0^2 x = 2 Omega J x' + a, where the acceleration a is
+whatever the control leaves over. The control is eq. 5 on the estimates, so a splits
+exactly, by linearity, into
+
+- ``parameters``: eq. 5 with the estimated parameters minus eq. 5 with the true ones, both on
+  the state estimate (zero with ``controller.use_true_parameters``);
+- ``position_estimate``: the true compensation (K - m w0^2) acting on the position estimate's
+  error;
+- ``velocity_estimate``: the true damping acting on the velocity estimate's error;
+- ``excitation``: the rest of the applied control: beta, and in sampled mode the hold, the
+  delay, the prediction and the converters.
+
+Each part turns the orbit at the rate its acceleration gives through eq. 11 (``turn_rate``,
+exact for the instantaneous orbit), and the integral of that rate is its share of the
+orbit's rotation. The angle error the metrics score (lag-compensated, low-passed) is then
+
+    readout + filter + parameters + position_estimate + velocity_estimate + excitation + rest
+
+- ``readout``: eq. 11 on the estimates minus eq. 11 on the true states, low-passed;
+- ``filter``: what the low-pass and the lag compensation leave of the true angle;
+- ``rest``: the remainder, which the test suite keeps small in continuous mode. It holds the
+  Coriolis force's departure from an exact -Omega, the plant terms the paper leaves out,
+  and the rectangle rule of the integrals.
+
+Each term is reported as its std over the angle window, its drift (least-squares slope)
+and its share of the error's variance, cov(term, error) / var(error). The shares add up to 1
+exactly, however the terms correlate. They do correlate: a parameter error biases the position estimate as well, and
+the two drifts partly cancel. That is why a quadrature split against a run with the true
+parameters (the paper's section 6 experiment, also reported) is not an attribution.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .angle import CausalFilter, Unwrapper, orbit_angle
+
+PARTS = ("parameters", "position_estimate", "velocity_estimate", "excitation")
+TERMS = ("readout", "filter", *PARTS, "rest")
+
+
+def turn_rate(x, y, vx, vy, ax, ay, w0: float):
+    """Rate (rad/s) at which an acceleration (ax, ay) turns the orbit's eq. 11 inclination.
+
+    With x'' = -w0^2 x + a, the quadratic forms R = w0^2 (x^2 - y^2) + vx^2 - vy^2 and
+    S = 2 (w0^2 x y + vx vy) change only through a: R' = 2 (vx ax - vy ay) and
+    S' = 2 (vy ax + vx ay). The inclination is atan2(S, R) / 2.
+    """
+    w2 = w0 * w0
+    r = w2 * (x * x - y * y) + vx * vx - vy * vy
+    s = 2.0 * (w2 * x * y + vx * vy)
+    dr = 2.0 * (vx * ax - vy * ay)
+    ds = 2.0 * (vy * ax + vx * ay)
+    return (r * ds - s * dr) / (2.0 * (r * r + s * s))
+
+
+def _feedback(k, d, m, w0sq, x, y, vx, vy):
+    """Eq. 5's bracket with stiffness k (xx, yy, xy), damping d (xx, yy, xy), mass m."""
+    fx = d[0] * vx + d[2] * vy + k[0] * x + k[2] * y - m * w0sq * x
+    fy = d[2] * vx + d[1] * vy + k[2] * x + k[1] * y - m * w0sq * y
+    return fx, fy
+
+
+class _Cross:
+    """Std of each row, its covariance with the first row and its trend, over a window.
+
+    Each row is shifted by its first value in the window, so that an arbitrary offset (the
+    orbit's initial inclination sits in ``rest``) costs no precision.
+    """
+
+    def __init__(self, rows: int, i0: int, i1: int) -> None:
+        self.i0, self.i1 = i0, i1
+        self.shift: np.ndarray | None = None
+        self.n = 0
+        self.s, self.ss, self.se, self.st = (np.zeros(rows) for _ in range(4))
+        self.t, self.tt = 0.0, 0.0  # sums of the sample index (from the window's start)
+
+    def add(self, k0: int, rows: np.ndarray) -> None:
+        """Add the columns that are samples k0 .. k0 + n - 1."""
+        lo, hi = max(self.i0 - k0, 0), min(self.i1 - k0 + 1, rows.shape[1])
+        if hi <= lo:
+            return
+        z = rows[:, lo:hi]
+        if self.shift is None:
+            self.shift = z[:, 0].copy()
+        z = z - self.shift[:, None]
+        self.n += z.shape[1]
+        self.s += z.sum(axis=1)
+        self.ss += (z * z).sum(axis=1)
+        self.se += (z * z[0]).sum(axis=1)
+        tau = np.arange(k0 + lo - self.i0, k0 + hi - self.i0, dtype=float)
+        self.st += z @ tau
+        self.t += tau.sum()
+        self.tt += tau @ tau
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(std of each row, cov(row, first row) / var(first row), least-squares slope of
+        each row per sample)."""
+        mean = self.s / self.n
+        var = np.maximum(self.ss / self.n - mean * mean, 0.0)
+        cov = self.se / self.n - mean * mean[0]
+        share = cov / var[0] if var[0] > 0 else np.full(mean.size, math.nan)
+        mean_t = self.t / self.n
+        var_t = self.tt / self.n - mean_t * mean_t
+        slope = (self.st / self.n - mean * mean_t) / var_t if var_t > 0 else np.full(mean.size, math.nan)
+        return np.sqrt(var), share, slope
+
+
+class Attribution:
+    """The split, streamed chunk by chunk beside the run's own angle error.
+
+    The error is scored as the run scores it: the measured angle at sample k against the
+    true angle at k - delay (the low-pass's group delay), filed under sample k - delay.
+    """
+
+    def __init__(self, sos: np.ndarray, w0: float, dt: float, delay: int, window: tuple[int, int],
+                 use_true: bool, sampled: bool) -> None:
+        self.w0, self.dt, self.delay, self.use_true, self.sampled = w0, dt, delay, use_true, sampled
+        self.unwrap = Unwrapper()
+        self.filters = {name: CausalFilter(sos) for name in ("true", "truth", *PARTS)}
+        self.carry = np.zeros(len(PARTS))  # each part's turn of the orbit so far (rad)
+        self.prev: np.ndarray | None = None  # the last sample of the previous chunk
+        self.truth_tail = np.zeros(0)
+        self.stats = _Cross(1 + len(TERMS), *window)
+
+    def _forces(self, tr: np.ndarray, true: dict) -> tuple[dict, tuple]:
+        """Each part's force at the samples of ``tr``, and the control law on the estimate."""
+        x, y, vx, vy = tr[0:4]
+        xh, yh, vxh, vyh = tr[4:8]
+        th = tr[8:16]
+        m = true["m"]
+        k = (true["kxx"], true["kyy"], true["kxy"])
+        d = (true["dxx"], true["dyy"], true["dxy"])
+        w0sq = self.w0 * self.w0
+        on_estimate = _feedback(k, d, m, w0sq, xh, yh, vxh, vyh)
+        if self.use_true:
+            law = on_estimate
+        else:
+            mh = 1.0 / th[7]
+            law = tuple(mh * f for f in _feedback(th[1:4], th[4:7], 1.0, w0sq, xh, yh, vxh, vyh))
+        zero = (0.0, 0.0, 0.0)
+        return {
+            "parameters": (law[0] - on_estimate[0], law[1] - on_estimate[1]),
+            "position_estimate": _feedback(k, zero, m, w0sq, xh - x, yh - y, 0.0, 0.0),
+            "velocity_estimate": _feedback(zero, d, 0.0, 0.0, 0.0, 0.0, vxh - vx, vyh - vy),
+            "excitation": (tr[16] - law[0], tr[17] - law[1]),
+        }, law
+
+    def _midpoints(self, ext: np.ndarray) -> np.ndarray:
+        """The rows of ``ext`` half-way between its columns: states turned by w0 dt / 2 as a
+        free oscillator, forward from the left and back from the right, averaged; the rest
+        (estimated parameters, control) averaged."""
+        c, s = math.cos(0.5 * self.w0 * self.dt), math.sin(0.5 * self.w0 * self.dt)
+        a, b = ext[:, :-1], ext[:, 1:]
+        mid = 0.5 * (a + b)
+        for p, v in ((0, 2), (1, 3), (4, 6), (5, 7)):  # (position, velocity) row pairs
+            mid[p] = 0.5 * (a[p] * c + a[v] * s / self.w0 + b[p] * c - b[v] * s / self.w0)
+            mid[v] = 0.5 * (a[v] * c - a[p] * s * self.w0 + b[v] * c + b[p] * s * self.w0)
+        return mid
+
+    def add(self, k0: int, tr: np.ndarray, truth: np.ndarray, measured: np.ndarray, true: dict) -> None:
+        """One chunk: its full-rate trace rows (one signal per row), the true angle and the
+        measured angle at each sample (rad), and the true parameters meanwhile."""
+        n = tr.shape[1]
+        # Simpson's rule over each sample, from the previous chunk's last sample on.
+        ext = tr[:18] if self.prev is None else np.concatenate([self.prev, tr[:18]], axis=1)
+        mid = self._midpoints(ext)
+        forces, law = self._forces(ext, true)
+        forces_mid, law_mid = self._forces(mid, true)
+        m = true["m"]
+        series = {}
+        for j, name in enumerate(PARTS):
+            fx, fy = forces[name]
+            left, right = (fx[:-1], fy[:-1]), (fx[1:], fy[1:])
+            centre = forces_mid[name]
+            if name == "excitation":
+                if self.sampled:
+                    # The DAC holds sample k's control until k + 1, while the law moves on.
+                    centre = (ext[16, :-1] - law_mid[0], ext[17, :-1] - law_mid[1])
+                    right = (ext[16, :-1] - law[0][1:], ext[17, :-1] - law[1][1:])
+                else:  # beta, smooth over a sample
+                    centre = (0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]))
+            rates = [
+                turn_rate(*z[0:4], f[0] / m, f[1] / m, self.w0)
+                for z, f in ((ext[:, :-1], left), (mid, centre), (ext[:, 1:], right))
+            ]
+            steps = (rates[0] + 4.0 * rates[1] + rates[2]) * (self.dt / 6.0)
+            turned = np.empty(n)  # at the start of each sample, as the trace
+            if self.prev is None:
+                turned[0] = self.carry[j]
+                np.cumsum(steps, out=turned[1:])
+                turned[1:] += self.carry[j]
+            else:
+                np.cumsum(steps, out=turned)
+                turned += self.carry[j]
+            self.carry[j] = turned[-1]
+            series[name] = -self.filters[name](turned)  # the measured angle is minus phi
+        self.prev = tr[:18, -1:].copy()
+        x, y, vx, vy = tr[0:4]
+        phi_true = self.unwrap(orbit_angle(x, y, vx, vy, self.w0))
+        series["readout"] = measured + self.filters["true"](phi_true)
+        series["filter"] = self.filters["truth"](truth)
+
+        # Sample k against the truth at k - delay; the run's first `delay` samples have none.
+        tail = self.truth_tail.size
+        start = max(0, self.delay - tail)
+        full = np.concatenate([self.truth_tail, truth])
+        lagged = full[np.arange(start, n) + tail - self.delay]
+        self.truth_tail = full[full.size - self.delay:] if self.delay else full[:0]
+        total = measured[start:] - lagged
+        series = {name: v[start:] for name, v in series.items()}
+        series["filter"] = series["filter"] - lagged
+        series["rest"] = total - sum(series.values())
+        self.stats.add(k0 + start - self.delay, np.stack([total] + [series[name] for name in TERMS]))
+
+    def result(self) -> dict:
+        """Over the angle window: the total's std (deg) and drift (its least-squares slope,
+        deg/s), and the same with the variance share for each term."""
+        if self.stats.n == 0:
+            return {}
+        std, share, slope = self.stats.result()
+        drift = np.degrees(slope) / self.dt
+        return {
+            "total_std_deg": float(np.degrees(std[0])),
+            "total_drift_dps": float(drift[0]),
+            "parts": {
+                name: {"std_deg": float(np.degrees(std[i + 1])), "share": float(share[i + 1]),
+                       "drift_dps": float(drift[i + 1])}
+                for i, name in enumerate(TERMS)
+            },
+        }
