@@ -26,8 +26,8 @@ orbit's rotation. The angle error the metrics score (lag-compensated, low-passed
 
 Each term is reported as its std over the angle window, its drift (least-squares slope)
 and its share of the error's variance, cov(term, error) / var(error). The shares add up to 1
-exactly, however the terms correlate. They do correlate: a parameter error biases the position estimate as well, and
-the two drifts partly cancel. That is why a quadrature split against a run with the true
+exactly, however the terms correlate. They do correlate: a parameter error biases the
+position estimate as well. That is why a quadrature split against a run with the true
 parameters (the paper's section 6 experiment, also reported) is not an attribution.
 """
 
@@ -117,13 +117,22 @@ class Attribution:
     true angle at k - delay (the low-pass's group delay), filed under sample k - delay.
     """
 
-    def __init__(self, sos: np.ndarray, w0: float, dt: float, delay: int, window: tuple[int, int],
-                 use_true: bool, sampled: bool) -> None:
+    def __init__(
+        self,
+        sos: np.ndarray,
+        w0: float,
+        dt: float,
+        delay: int,
+        window: tuple[int, int],
+        use_true: bool,
+        sampled: bool,
+    ) -> None:
         self.w0, self.dt, self.delay, self.use_true, self.sampled = w0, dt, delay, use_true, sampled
         self.unwrap = Unwrapper()
         self.filters = {name: CausalFilter(sos) for name in ("true", "truth", *PARTS)}
         self.carry = np.zeros(len(PARTS))  # each part's turn of the orbit so far (rad)
         self.prev: np.ndarray | None = None  # the last sample of the previous chunk
+        self.half_turns: int | None = None  # eq. 11 has period pi: the readout's offset
         self.truth_tail = np.zeros(0)
         self.stats = _Cross(1 + len(TERMS), *window)
 
@@ -162,9 +171,14 @@ class Attribution:
             mid[v] = 0.5 * (a[v] * c - a[p] * s * self.w0 + b[v] * c + b[p] * s * self.w0)
         return mid
 
-    def add(self, k0: int, tr: np.ndarray, truth: np.ndarray, measured: np.ndarray, true: dict) -> None:
+    def add(self, k0: int, tr: np.ndarray, truth: np.ndarray, measured: np.ndarray, true: dict) -> np.ndarray:
         """One chunk: its full-rate trace rows (one signal per row), the true angle and the
-        measured angle at each sample (rad), and the true parameters meanwhile."""
+        measured angle at each sample (rad), and the true parameters meanwhile.
+
+        Returns the total and each term (rad) at each sample of the chunk, as functions of
+        the measurement's time: row 0 is the measured angle at k minus the truth at
+        k - delay, NaN where there is no truth that early.
+        """
         n = tr.shape[1]
         # Simpson's rule over each sample, from the previous chunk's last sample on.
         ext = tr[:18] if self.prev is None else np.concatenate([self.prev, tr[:18]], axis=1)
@@ -202,7 +216,10 @@ class Attribution:
         self.prev = tr[:18, -1:].copy()
         x, y, vx, vy = tr[0:4]
         phi_true = self.unwrap(orbit_angle(x, y, vx, vy, self.w0))
-        series["readout"] = measured + self.filters["true"](phi_true)
+        readout = measured + self.filters["true"](phi_true)
+        if self.half_turns is None:  # the two inclinations were unwrapped from their own start
+            self.half_turns = round(float(readout[0]) / math.pi)
+        series["readout"] = readout - self.half_turns * math.pi
         series["filter"] = self.filters["truth"](truth)
 
         # Sample k against the truth at k - delay; the run's first `delay` samples have none.
@@ -210,12 +227,20 @@ class Attribution:
         start = max(0, self.delay - tail)
         full = np.concatenate([self.truth_tail, truth])
         lagged = full[np.arange(start, n) + tail - self.delay]
-        self.truth_tail = full[full.size - self.delay:] if self.delay else full[:0]
+        self.truth_tail = full[full.size - self.delay :] if self.delay else full[:0]
         total = measured[start:] - lagged
         series = {name: v[start:] for name, v in series.items()}
         series["filter"] = series["filter"] - lagged
         series["rest"] = total - sum(series.values())
-        self.stats.add(k0 + start - self.delay, np.stack([total] + [series[name] for name in TERMS]))
+        rows = np.full((1 + len(TERMS), n), np.nan)
+        rows[:, start:] = np.stack([total] + [series[name] for name in TERMS])
+        self.stats.add(k0 + start - self.delay, rows[:, start:])
+        return rows
+
+    def offset(self) -> float:
+        """The total's mean over the window (rad): the orbit's arbitrary initial inclination,
+        which sits in the total and in ``rest``."""
+        return float(self.stats.s[0] / self.stats.n + self.stats.shift[0]) if self.stats.n else 0.0
 
     def result(self) -> dict:
         """Over the angle window: the total's std (deg) and drift (its least-squares slope,
@@ -228,8 +253,11 @@ class Attribution:
             "total_std_deg": float(np.degrees(std[0])),
             "total_drift_dps": float(drift[0]),
             "parts": {
-                name: {"std_deg": float(np.degrees(std[i + 1])), "share": float(share[i + 1]),
-                       "drift_dps": float(drift[i + 1])}
+                name: {
+                    "std_deg": float(np.degrees(std[i + 1])),
+                    "share": float(share[i + 1]),
+                    "drift_dps": float(drift[i + 1]),
+                }
                 for i, name in enumerate(TERMS)
             },
         }

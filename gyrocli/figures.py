@@ -31,6 +31,7 @@ SIZES: dict[str, tuple[float, float]] = {
     "fig10_angle": (15.0, 8.5),
     "fig11_event_parameters": (15.0, 11.0),
     "fig12_event_angle": (15.0, 8.5),
+    "fig_attribution": (15.0, 9.0),
     "sweep_dist": (15.0, 10.0),
     "sweep_heatmap": (14.0, 10.0),
     "sweep_success": (10.0, 6.5),
@@ -52,6 +53,7 @@ MARGINS: dict[str, dict[str, float]] = {
     "fig08_orbit": _margins(0.1, 0.97, 0.08, 0.9),
     "fig09_spectrum": _margins(0.07, 0.99, 0.085, 0.91, hspace=0.13),
     "fig10_angle": _margins(0.05, 0.99, 0.09, 0.92, 0.11, 0.1),
+    "fig_attribution": _margins(0.1, 0.99, 0.07, 0.92, 0.25, 0.3),
     "sweep_dist": _margins(0.06, 0.99, 0.09, 0.94, 0.14, 0.5),
     "sweep_heatmap": _margins(0.08, 0.99, 0.07, 0.92, 0.18, 0.3),
     "sweep_success": _margins(0.08, 0.98, 0.1, 0.92),
@@ -111,6 +113,9 @@ class RunData:
         (``true_dxx`` ... in the run file), keyed ``dxx`` ...; the others are constant.
     drift : bool
         The scenario has slow drifts of true parameters.
+    attribution : dict
+        With ``metrics.attribution``: ``angle_error`` and its parts ``angle_error_<term>``
+        as stored (deg); empty otherwise.
     """
 
     t: np.ndarray
@@ -131,6 +136,7 @@ class RunData:
     events: list[float]
     true_series: dict[str, np.ndarray] = field(default_factory=dict)
     drift: bool = False
+    attribution: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def changes(self) -> bool:
@@ -986,7 +992,87 @@ def run_figures(d: RunData) -> list[tuple[str, Figure]]:
                 ),
             )
         )
+    if d.attribution:
+        figs.append(("fig_attribution", fig_attribution(d)))
     return figs
+
+
+ATTRIBUTION_COLORS = {
+    "parameters": ERR_COLOR,
+    "position_estimate": EST_COLOR,
+    "velocity_estimate": "#8a2be2",
+    "excitation": ALT_COLOR,
+    "readout": "#4682b4",
+    "filter": "#999999",
+    "rest": "#555555",
+}
+
+
+def fig_attribution(d: RunData) -> Figure:
+    """The angle error and what turned the orbit (``metrics.attribution``; not in the paper).
+
+    Top: over the angle window, the lag-compensated error and each part that carries more
+    than 2 % of its std (the parts are low-passed at the angle filter's cut-off, so every
+    stored sample up to a few thousand per line shows them without aliasing). Bottom: each
+    part's std and its share of the error's variance, from the metrics.
+    """
+    name = "fig_attribution"
+    fig = new_figure(name)
+    ax, bar = grid(fig, name, 2, 1, height_ratios=[2.2, 1.0])
+    t0, t1 = d.windows["angle"]
+    s = window(d.t, t0, t1)
+    step = max(1, (s.stop - s.start) // 4000)
+    tt = d.t[s][::step]
+
+    def centred(key: str) -> np.ndarray:
+        # Each part's level is what it turned the orbit since t = 0; only its change shows here.
+        z = d.attribution[key][s][::step]
+        return z - np.nanmean(z) if z.size else z
+
+    ax.plot(tt, centred("angle_error"), color="k", lw=1.4, label="angle error (scored)")
+    split = d.metrics.get("attribution", {})
+    parts = split.get("parts", {})
+    tot_std = split.get("total_std_deg") or 0.0
+    for term, color in ATTRIBUTION_COLORS.items():
+        std = parts.get(term, {}).get("std_deg", 0.0)
+        key = f"angle_error_{term}"
+        if key in d.attribution and std > 0.02 * tot_std:
+            ax.plot(tt, centred(key), color=color, lw=1.0, label=term.replace("_", " "))
+    ax.set_xlim(t0, t1)
+    ax.set_xlabel("time of the measurement (s)")
+    ax.set_ylabel("deg, each less its mean over the window")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8, ncol=4, loc="best")
+    ax.set_title(
+        f"angle error std {tot_std:.3g} deg over {t0:g}-{t1:g} s; the parts add up to it", fontsize=9
+    )
+    terms = [t for t in ATTRIBUTION_COLORS if t in parts]
+    stds = [parts[t]["std_deg"] for t in terms]
+    y = np.arange(len(terms))
+    bar.barh(y, stds, color=[ATTRIBUTION_COLORS[t] for t in terms])
+    bar.set_yticks(y, [t.replace("_", " ") for t in terms], fontsize=8)
+    bar.invert_yaxis()
+    for yi, t in zip(y, terms):
+        p = parts[t]
+        bar.text(
+            p["std_deg"],
+            yi,
+            f"  {p['std_deg']:.3g} deg, share {p['share']:+.2f}, drift {p['drift_dps']:+.2g} deg/s",
+            va="center",
+            fontsize=8,
+        )
+    bar.set_xlabel("std over the window (deg)")
+    bar.set_xlim(0, 1.6 * max(stds + [1e-12]))
+    bar.grid(True, axis="x", lw=0.3)
+    ideal = split.get("ideal_compensation_angle_error_std_deg")
+    note = (
+        "" if ideal is None else f"; the same run with the true parameters in the controller: {ideal:.3g} deg"
+    )
+    fig.suptitle(
+        "Angle error attribution: what turned the orbit (beyond the paper)" + note + status_suffix(d),
+        fontsize=10,
+    )
+    return fig
 
 
 # ---------------------------------------------------------------------------------------------

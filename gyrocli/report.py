@@ -77,6 +77,8 @@ PAPER_CAPTIONS = {
     "fig09_spectrum": "Frequency content of the estimated rotation angle before and after low pass "
     "filtering (about 200 Hz): below 200 Hz, two peaks at 2.7 and 3.7 kHz, several "
     "around 6.4 kHz.",
+    "fig_attribution": "(not in the paper; its section 6 compares one run with the true "
+    "parameters in the controller: 0.037 deg)",
     "fig10_angle": "Angle estimations using the direct angle measurement method and integrating the "
     "angular rates (error std 0.23 deg after the lag shift; the integrated rate drifts "
     "to 1.5 deg within 1 s).",
@@ -328,7 +330,8 @@ def run_data(path: str | Path):
     check_run_file(path)
     with h5py.File(path, "r") as f:
         changing = tuple(f"true_{k}" for k in PARAM_NAMES if f"true_{k}" in f)
-    run = read_run(path, signals=RUN_SIGNALS + changing)
+        split = tuple(n for n in f if n == "angle_error" or n.startswith("angle_error_"))
+    run = read_run(path, signals=RUN_SIGNALS + changing + split)
     sc = run.scenario
     theta = true_theta(sc)
     names = ("omega", "kxx_m", "kyy_m", "kxy_m", "dxx_m", "dyy_m", "dxy_m", "inv_m")
@@ -357,6 +360,7 @@ def run_data(path: str | Path):
             name.removeprefix("true_"): np.asarray(run.traces[name], dtype=float) for name in changing
         },
         drift=bool(getattr(sc.plant, "drift", None)),
+        attribution={name: np.asarray(run.traces[name], dtype=float) for name in split},
     )
     return run, data
 
@@ -533,6 +537,17 @@ def run_facts(d) -> dict[str, list[str]]:
                 if bias
                 else ""
             )
+        ]
+    split = m.get("attribution") or {}
+    if d.attribution and split.get("parts"):
+        ranked = sorted(split["parts"].items(), key=lambda kv: -kv[1]["std_deg"])[:3]
+        facts["fig_attribution"] = [
+            "The lag-compensated angle error split exactly by what turned the orbit "
+            "(gyrocli/attribution.py); largest parts: "
+            + ", ".join(
+                f"{k.replace('_', ' ')} {v['std_deg']:.3g} deg (share {v['share']:+.2f})" for k, v in ranked
+            )
+            + "."
         ]
     return facts
 

@@ -24,6 +24,7 @@ from .angle import (
     orbit_angle,
     zero_phase,
 )
+from .attribution import TERMS as ATTRIBUTION_TERMS
 from .attribution import Attribution
 from .config import PARAMETERS, Scenario, plant_at
 from .metrics import PARAM_NAMES, WindowStats, finite_or_none
@@ -267,8 +268,15 @@ def run(
     split = None
     if sc.metrics.attribution:
         window = WindowStats(*sc.metrics.angle_window, fs)
-        split = Attribution(sos, w0, dt, delay, (window.i0, window.i1), sc.controller.use_true_parameters,
-                             sim.mode == "sampled")
+        split = Attribution(
+            sos,
+            w0,
+            dt,
+            delay,
+            (window.i0, window.i1),
+            sc.controller.use_true_parameters,
+            sim.mode == "sampled",
+        )
     unwrap, lpf = Unwrapper(), CausalFilter(sos)
     acc = _Accumulators(sc)
     conv_names = set(sc.metrics.convergence_params)
@@ -351,8 +359,7 @@ def run(
         acc.angle_unc.add(k0, err)
         if allan is not None:
             allan.add(k0, measured - truth, omega_hat - omega_true)
-        if split is not None:
-            split.add(k0, tr, truth, measured, true_phys)
+        split_rows = None if split is None else split.add(k0, tr, truth, measured, true_phys)
         acc.rate_int.add(k0, np.degrees(rate_int - truth))
         w = acc.omega.slice(k0, done)
         acc.omega.add(k0 + w.start, np.degrees(omega_hat[w] - omega_true[w]))
@@ -390,6 +397,8 @@ def run(
             _keep(kept, "rate_int", np.degrees(rate_int[rows]))
             for k in varying:
                 _keep(kept, f"true_{k}", np.full(len(range(*rows.indices(done))), true_phys[k]))
+            if split_rows is not None:
+                _keep(kept, "split", np.degrees(split_rows[:, rows]).T)
 
         steps = k0 + done
         if progress is not None:
@@ -449,6 +458,8 @@ def run(
     # The angle offset (the initial inclination) is arbitrary: the stored measured angle is
     # shifted so that its mean error over the window is zero, as the metrics assume.
     traces = _assemble(kept, acc.angle.mean if acc.angle.n else 0.0) if dec else {}
+    if split is not None and "split" in kept:
+        traces.update(_split_traces(np.concatenate(kept["split"]).T, math.degrees(split.offset())))
     result = RunResult(
         sc,
         status,
@@ -492,8 +503,9 @@ def _allan_summary(curves: dict) -> dict:
 FADED_S = 1.0e9
 
 
-def _startup_fit(sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarray,
-                 record: np.ndarray, dt: float) -> float:
+def _startup_fit(
+    sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarray, record: np.ndarray, dt: float
+) -> float:
     """Fit the plant to the record so far and hand the result to the observer, in place.
 
     The estimates become the fit's; the gain (Gamma, or the EKF's rate and parameter block)
@@ -591,9 +603,19 @@ def _keep(store: dict[str, list[np.ndarray]], name: str, value: np.ndarray) -> N
     store.setdefault(name, []).append(np.array(value, copy=True))
 
 
+def _split_traces(rows: np.ndarray, offset_deg: float) -> dict[str, np.ndarray]:
+    """The attribution's series (deg): ``angle_error`` and ``angle_error_<term>``, with the
+    arbitrary initial inclination (the total's window mean) taken out of the total and of
+    ``rest``, as the stored measured angle has its offset removed."""
+    out = {"angle_error": rows[0] - offset_deg}
+    for i, name in enumerate(ATTRIBUTION_TERMS):
+        out[f"angle_error_{name}"] = rows[i + 1] - (offset_deg if name == "rest" else 0.0)
+    return out
+
+
 def _assemble(kept: dict[str, list[np.ndarray]], angle_offset_deg: float) -> dict[str, np.ndarray]:
     tr = np.concatenate(kept.pop("trace"), axis=1)
-    cat = {k: np.concatenate(v) for k, v in kept.items()}
+    cat = {k: np.concatenate(v) for k, v in kept.items() if k != "split"}
     out = {"time": cat["time"]}
     for j, name in enumerate(L.TRACE_COLUMNS):
         out[name] = tr[j]

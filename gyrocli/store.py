@@ -27,6 +27,7 @@ import h5py
 import numpy as np
 
 from . import __version__
+from .attribution import TERMS as ATTRIBUTION_TERMS
 from .config import Scenario, ScenarioError, build_scenario, scenario_yaml
 from .metrics import flatten
 
@@ -59,7 +60,15 @@ SIGNALS: dict[str, tuple[str, str, str, str]] = {
     "angle_measured": ("angle", "angle_measured", "deg", "rotation angle -LPF(phi), offset removed"),
     "angle_true": ("angle", "angle_true", "deg", "true rotation angle, integral of the rate"),
     "angle_rate_integrated": ("angle", "angle_rate_integrated", "deg", "integral of the estimated rate"),
+    # metrics.attribution only: the scored error at the measurement's time and its exact parts.
+    "angle_error": ("angle", "angle_error", "deg", "measured angle minus the true angle one lag earlier"),
 }
+SIGNALS.update(
+    {
+        f"angle_error_{term}": ("angle", f"angle_error_{term}", "deg", f"part of angle_error: {term}")
+        for term in ATTRIBUTION_TERMS
+    }
+)
 
 
 def library_versions() -> dict[str, str]:

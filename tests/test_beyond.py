@@ -116,10 +116,20 @@ def test_attribution_with_true_parameters_has_no_parameter_part():
 
 def test_attribution_in_sampled_mode_puts_the_hold_in_the_excitation_part():
     cont = run(short_scenario(**{"metrics.attribution": True}))
-    held = run(short_scenario(**{"metrics.attribution": True, "simulation.mode": "sampled",
-                                 "simulation.predict": True, "simulation.sinc_correction": True}))
+    held = run(
+        short_scenario(
+            **{
+                "metrics.attribution": True,
+                "simulation.mode": "sampled",
+                "simulation.predict": True,
+                "simulation.sinc_correction": True,
+            }
+        )
+    )
     c, h = cont.metrics["attribution"]["parts"], held.metrics["attribution"]["parts"]
-    assert held.metrics["attribution"]["total_std_deg"] == pytest.approx(held.metrics["angle_error_std_deg"], rel=1e-9)
+    assert held.metrics["attribution"]["total_std_deg"] == pytest.approx(
+        held.metrics["angle_error_std_deg"], rel=1e-9
+    )
     assert h["excitation"]["std_deg"] > 3 * c["excitation"]["std_deg"]
     assert h["rest"]["std_deg"] < 0.05 * held.metrics["angle_error_std_deg"]
 
@@ -176,8 +186,13 @@ def test_sampled_mode_needs_compensation_and_converters_need_sampled_mode():
 
 def _jump(**extra):
     """The damping-jump scenario cut to 0.6 s, parameters scored over 0.55-0.6 s."""
-    over = {"simulation.duration": 0.6, "metrics.param_window": [0.55, 0.6],
-            "metrics.angle_window": [0.5, 0.6], "output.traces": False, **extra}
+    over = {
+        "simulation.duration": 0.6,
+        "metrics.param_window": [0.55, 0.6],
+        "metrics.angle_window": [0.5, 0.6],
+        "output.traces": False,
+        **extra,
+    }
     return load_scenario(PAPER.parent / "paper_damping_jump.yaml", over)[0]
 
 

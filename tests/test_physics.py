@@ -197,9 +197,13 @@ def test_turn_rate_integrates_to_the_change_of_the_eq11_angle(force):
         return np.r_[s[2:], -(w0**2) * s[0] + ax, -(w0**2) * s[1] + ay]
 
     t = np.linspace(0.0, 0.01, 40001)
-    sol = solve_ivp(f, (0.0, t[-1]), [1.0, 0.1, 0.0, 0.3 * w0], method="DOP853", t_eval=t, rtol=1e-11, atol=1e-13)
+    sol = solve_ivp(
+        f, (0.0, t[-1]), [1.0, 0.1, 0.0, 0.3 * w0], method="DOP853", t_eval=t, rtol=1e-11, atol=1e-13
+    )
     x, y, vx, vy = sol.y
-    theta = 0.5 * np.unwrap(np.arctan2(2 * (w0**2 * x * y + vx * vy), w0**2 * (x * x - y * y) + vx**2 - vy**2))
+    theta = 0.5 * np.unwrap(
+        np.arctan2(2 * (w0**2 * x * y + vx * vy), w0**2 * (x * x - y * y) + vx**2 - vy**2)
+    )
     turned = simpson(turn_rate(x, y, vx, vy, *accel(sol.y), w0), x=t)
     assert abs(theta[-1] - theta[0]) > 1e-3  # the force does turn the orbit
     assert turned == pytest.approx(theta[-1] - theta[0], rel=1e-5)

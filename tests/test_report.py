@@ -378,3 +378,35 @@ def test_paper_run_report_under_10_s(tmp_path):
     path = store.write_run(tmp_path / "paper.h5", run(sc))
     rep = report.report(path, tmp_path / "rep", "both")
     assert rep.seconds < 10.0, rep.seconds
+
+
+def test_attribution_run_has_its_series_and_figure(tmp_path):
+    sc, _ = load_scenario(PAPER, {**SHORT, "metrics.attribution": True})
+    path = store.write_run(tmp_path / "split.h5", run(sc))
+    f = store.read_run(path)
+    total = f.traces["angle_error"]
+    parts = [
+        f.traces[f"angle_error_{t}"]
+        for t in (
+            "readout",
+            "filter",
+            "parameters",
+            "position_estimate",
+            "velocity_estimate",
+            "excitation",
+            "rest",
+        )
+    ]
+    ok = np.isfinite(total)
+    assert ok[-1] and not ok[0]  # no truth one lag before the start
+    np.testing.assert_allclose(sum(parts)[ok], total[ok], atol=1e-9)
+    # The total is the scored error: over the angle window its std is the metric.
+    t0, t1 = sc.metrics.angle_window
+    w = (f.time >= t0 - 1e-12) & (f.time <= t1 + 1e-12)
+    lag = round(f.metrics["lag_s"] * sc.simulation.sample_rate)
+    scored = np.zeros_like(w)
+    scored[lag:] = w[:-lag]  # the error measured at sample k is filed under k - lag
+    assert np.std(total[scored]) == pytest.approx(f.metrics["angle_error_std_deg"], rel=1e-6)
+    rep = report.report(path, tmp_path / "rep", "png")
+    png = tmp_path / "rep" / "fig_attribution.png"
+    assert png in rep.files and png_size(png) == expected_size("fig_attribution")
