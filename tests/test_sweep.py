@@ -476,3 +476,12 @@ def test_shipped_sweeps_expand():
     assert levels[0] == 0.05 and levels[-1] == 0.5 and len(levels) == 10
     sig = [p["noise.sigma"] for p in load_sweep(ROOT / "configs" / "sweep_noise.yaml").points]
     assert sig[0] == 5e-6 and sig[-1] == 8e-5
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.stem)
+def test_every_shipped_file_loads(path):
+    # load_sweep resolves and validates every run of a sweep; a scenario validates alone.
+    if path.stem.startswith("sweep_"):
+        assert load_sweep(path).runs
+    else:
+        load_scenario(path)
