@@ -44,7 +44,10 @@ cdef enum:
     P_DET_INVVAR = 60 # 1 / (2 sigma^2): normalises the innovation power of a sample
     P_RESET = 61      # 8 entries: added to the diagonal of Gamma (or of the EKF's Omega and
                       # parameter block) at a reset, scaled units
-    NP = 69
+    P_CAROUSEL = 69   # virtual carousel: the rate it imposes (rad/s), 0: off
+    P_CAROUSEL_END = 70   # ... until this time (s)
+    P_CAROUSEL_RAMP = 71  # ... fading out (cosine) over this long before the end (s)
+    NP = 72
     S_CLOCK = 52
     S_UHELD = 53      # the control held by the DAC over the current sample (sampled mode)
     S_UBUF = 55       # computation-delay line, MAXDELAY pairs (sampled mode)
@@ -85,6 +88,7 @@ cdef struct Params:
     double w0
     double det_gain, det_thresh, det_hold, det_invvar
     double reset[8]
+    double carousel, carousel_end, carousel_ramp
 
 
 cdef Params fill_params(const double[::1] p):
@@ -124,7 +128,21 @@ cdef Params fill_params(const double[::1] p):
     P.det_invvar = p[P_DET_INVVAR]
     for j in range(8):
         P.reset[j] = p[P_RESET + j] * p[P_MASK + j]
+    P.carousel = p[P_CAROUSEL]
+    P.carousel_end = p[P_CAROUSEL_END]
+    P.carousel_ramp = p[P_CAROUSEL_RAMP]
     return P
+
+
+cdef inline double carousel_rate(const Params* P, double t) noexcept nogil:
+    # The virtual carousel's rate at time t: constant, then a cosine fade to 0 at the end.
+    cdef double left
+    if P.carousel == 0.0 or t >= P.carousel_end:
+        return 0.0
+    left = P.carousel_end - t
+    if left >= P.carousel_ramp:
+        return P.carousel
+    return P.carousel * 0.5 * (1.0 - cos(3.141592653589793 * left / P.carousel_ramp))
 
 
 cdef inline bint change_detected(const Params* P, double* X, double zx, double zy) noexcept nogil:
@@ -146,16 +164,22 @@ cdef inline bint change_detected(const Params* P, double* X, double zx, double z
 
 
 cdef inline void feedback(const Params* P, const double* th, double xh, double yh,
-                          double vxh, double vyh, double* fx, double* fy) noexcept nogil:
-    # eq. 5 without beta: cancel the stiffness and damping, impose w0, on the estimated state.
-    cdef double mh
+                          double vxh, double vyh, double t, double* fx, double* fy) noexcept nogil:
+    # eq. 5 without beta: cancel the stiffness and damping, impose w0, on the estimated state;
+    # plus, while the virtual carousel runs, the Coriolis force of its rate.
+    cdef double mh, wc
     if P.use_true:
+        mh = P.m
         fx[0] = P.dxx * vxh + P.dxy * vyh + P.kxx * xh + P.kxy * yh - P.m * P.w0sq * xh
         fy[0] = P.dxy * vxh + P.dyy * vyh + P.kxy * xh + P.kyy * yh - P.m * P.w0sq * yh
     else:
         mh = 1.0 / th[7]
         fx[0] = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - P.w0sq * xh)
         fy[0] = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - P.w0sq * yh)
+    wc = carousel_rate(P, t)
+    if wc != 0.0:
+        fx[0] = fx[0] + 2.0 * mh * wc * vyh
+        fy[0] = fy[0] - 2.0 * mh * wc * vxh
 
 
 cdef inline void control(const Params* P, const double* X, double bx, double by,
@@ -165,7 +189,7 @@ cdef inline void control(const Params* P, const double* X, double bx, double by,
         ux[0] = X[S_UHELD]
         uy[0] = X[S_UHELD + 1]
     else:
-        feedback(P, X + 8, X[4], X[5], X[6], X[7], ux, uy)
+        feedback(P, X + 8, X[4], X[5], X[6], X[7], X[S_CLOCK], ux, uy)
         ux[0] = ux[0] + bx
         uy[0] = uy[0] + by
 
@@ -206,7 +230,7 @@ cdef inline void sample_control(const Params* P, double* X, double bx, double by
         vxh = -X[4] * P.w0 * s + X[6] * c
         yh = X[5] * c + X[7] / P.w0 * s
         vyh = -X[5] * P.w0 * s + X[7] * c
-    feedback(P, X + 8, xh, yh, vxh, vyh, &fx, &fy)
+    feedback(P, X + 8, xh, yh, vxh, vyh, X[S_CLOCK], &fx, &fy)
     if P.sinc:
         # A zero-order hold passes w0 with gain sinc(w0 dt / 2): give it back.
         gain = 0.5 * P.w0 * P.dt
@@ -535,14 +559,14 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
 
 # The EKF block of the parameter vector, appended after the shared NP entries (_layout.py).
 cdef enum:
-    E_N = 69          # filter order: 12, or 13 with the rate's derivative as a state
-    E_S = 70          # 13 scales: filter state i is X[4 + i] / s_i
-    E_Q = 83          # 13 process-noise densities (scaled units^2 per second)
-    E_R = 96          # 2 measurement-noise variances per sample (physical units^2)
-    E_ALPHA = 98      # fading factor per sample at t = 0 (>= 1)
-    E_ALPHA_END = 99  # fading factor per sample for t >> E_FADE_TAU
-    E_FADE_TAU = 100  # time constant of the change from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA
-    NPE = 101
+    E_N = 72          # filter order: 12, or 13 with the rate's derivative as a state
+    E_S = 73          # 13 scales: filter state i is X[4 + i] / s_i
+    E_Q = 86          # 13 process-noise densities (scaled units^2 per second)
+    E_R = 99          # 2 measurement-noise variances per sample (physical units^2)
+    E_ALPHA = 101      # fading factor per sample at t = 0 (>= 1)
+    E_ALPHA_END = 102  # fading factor per sample for t >> E_FADE_TAU
+    E_FADE_TAU = 103  # time constant of the change from E_ALPHA to E_ALPHA_END (s); 0: E_ALPHA
+    NPE = 104
     NE = 13           # the covariance is held as 13 x 13 whatever the order (stride NE)
     S_OMDOT = 16      # the rate-derivative estimate (13-state filter), in the unused eps block
 

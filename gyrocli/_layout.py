@@ -27,7 +27,9 @@ P_DAC_LSB, P_DAC_FS, P_ADC_LSB, P_ADC_FS = 53, 54, 55, 56  # converters (0 LSB: 
 # hold-off (s), 1 / (2 sigma^2), then 8 entries added to Gamma's (or C's) diagonal at a reset.
 P_DET_GAIN, P_DET_THRESH, P_DET_HOLD, P_DET_INVVAR = 57, 58, 59, 60
 P_RESET = 61
-NP = 69
+# Virtual carousel (controller.carousel): its rate (rad/s, 0: off), end time and fade (s).
+P_CAROUSEL, P_CAROUSEL_END, P_CAROUSEL_FADE = 69, 70, 71
+NP = 72
 MAXDELAY = 8
 
 # The EKF observer's block, appended after the shared entries (``_core.simulate_ekf`` takes

@@ -10,7 +10,9 @@ exactly, by linearity, into
   error;
 - ``velocity_estimate``: the true damping acting on the velocity estimate's error;
 - ``excitation``: the rest of the applied control: beta, and in sampled mode the hold, the
-  delay, the prediction and the converters.
+  delay, the prediction and the converters;
+- ``carousel``: the virtual carousel's force (``controller.carousel``, ``controller.park``),
+  less the turn it was commanded to give, which the measured angle takes out.
 
 Each part turns the orbit at the rate its acceleration gives through eq. 11 (``turn_rate``,
 exact for the instantaneous orbit), and the integral of that rate is its share of the
@@ -39,7 +41,7 @@ import numpy as np
 
 from .angle import CausalFilter, Unwrapper, orbit_angle
 
-PARTS = ("parameters", "position_estimate", "velocity_estimate", "excitation")
+PARTS = ("parameters", "position_estimate", "velocity_estimate", "excitation", "carousel")
 TERMS = ("readout", "filter", *PARTS, "rest")
 
 
@@ -132,12 +134,14 @@ class Attribution:
         self.filters = {name: CausalFilter(sos) for name in ("true", "truth", *PARTS)}
         self.carry = np.zeros(len(PARTS))  # each part's turn of the orbit so far (rad)
         self.prev: np.ndarray | None = None  # the last sample of the previous chunk
+        self.prev_wc = np.zeros(1)  # and the carousel's rate then
         self.half_turns: int | None = None  # eq. 11 has period pi: the readout's offset
         self.truth_tail = np.zeros(0)
         self.stats = _Cross(1 + len(TERMS), *window)
 
-    def _forces(self, tr: np.ndarray, true: dict) -> tuple[dict, tuple]:
-        """Each part's force at the samples of ``tr``, and the control law on the estimate."""
+    def _forces(self, tr: np.ndarray, wc: np.ndarray, true: dict) -> tuple[dict, tuple]:
+        """Each part's force at the samples of ``tr`` (the carousel's at its rate ``wc``), and
+        the control law on the estimate."""
         x, y, vx, vy = tr[0:4]
         xh, yh, vxh, vyh = tr[4:8]
         th = tr[8:16]
@@ -152,11 +156,14 @@ class Attribution:
             mh = 1.0 / th[7]
             law = tuple(mh * f for f in _feedback(th[1:4], th[4:7], 1.0, w0sq, xh, yh, vxh, vyh))
         zero = (0.0, 0.0, 0.0)
+        mh = m if self.use_true else 1.0 / th[7]
+        carousel = (2.0 * mh * wc * vyh, -2.0 * mh * wc * vxh)
         return {
             "parameters": (law[0] - on_estimate[0], law[1] - on_estimate[1]),
             "position_estimate": _feedback(k, zero, m, w0sq, xh - x, yh - y, 0.0, 0.0),
             "velocity_estimate": _feedback(zero, d, 0.0, 0.0, 0.0, 0.0, vxh - vx, vyh - vy),
-            "excitation": (tr[16] - law[0], tr[17] - law[1]),
+            "excitation": (tr[16] - law[0] - carousel[0], tr[17] - law[1] - carousel[1]),
+            "carousel": carousel,
         }, law
 
     def _midpoints(self, ext: np.ndarray) -> np.ndarray:
@@ -171,9 +178,11 @@ class Attribution:
             mid[v] = 0.5 * (a[v] * c - a[p] * s * self.w0 + b[v] * c + b[p] * s * self.w0)
         return mid
 
-    def add(self, k0: int, tr: np.ndarray, truth: np.ndarray, measured: np.ndarray, true: dict) -> np.ndarray:
+    def add(self, k0: int, tr: np.ndarray, truth: np.ndarray, measured: np.ndarray, true: dict,
+            wc: np.ndarray, commanded: np.ndarray | None) -> np.ndarray:
         """One chunk: its full-rate trace rows (one signal per row), the true angle and the
-        measured angle at each sample (rad), and the true parameters meanwhile.
+        measured angle at each sample (rad), the true parameters meanwhile, the carousel's
+        rate at each sample (rad/s) and the turn it was commanded so far (rad, or None: 0).
 
         Returns the total and each term (rad) at each sample of the chunk, as functions of
         the measurement's time: row 0 is the measured angle at k minus the truth at
@@ -181,21 +190,29 @@ class Attribution:
         """
         n = tr.shape[1]
         # Simpson's rule over each sample, from the previous chunk's last sample on.
+        wc = np.asarray(wc[:n], dtype=float)
         ext = tr[:18] if self.prev is None else np.concatenate([self.prev, tr[:18]], axis=1)
+        ext_wc = wc if self.prev is None else np.r_[self.prev_wc, wc]
         mid = self._midpoints(ext)
-        forces, law = self._forces(ext, true)
-        forces_mid, law_mid = self._forces(mid, true)
+        forces, law = self._forces(ext, ext_wc, true)
+        # Within a sample the kernel holds the carousel's rate of the sample's start: the
+        # carousel's force at the sample's end is the end's state with the start's rate.
+        forces_mid, law_mid = self._forces(mid, ext_wc[:-1], true)
+        car_end = self._forces(ext[:, 1:], ext_wc[:-1], true)[0]["carousel"]
         m = true["m"]
         series = {}
         for j, name in enumerate(PARTS):
             fx, fy = forces[name]
             left, right = (fx[:-1], fy[:-1]), (fx[1:], fy[1:])
             centre = forces_mid[name]
-            if name == "excitation":
+            if name == "carousel":
+                right = car_end
+            elif name == "excitation":
                 if self.sampled:
                     # The DAC holds sample k's control until k + 1, while the law moves on.
-                    centre = (ext[16, :-1] - law_mid[0], ext[17, :-1] - law_mid[1])
-                    right = (ext[16, :-1] - law[0][1:], ext[17, :-1] - law[1][1:])
+                    cm = forces_mid["carousel"]
+                    centre = (ext[16, :-1] - law_mid[0] - cm[0], ext[17, :-1] - law_mid[1] - cm[1])
+                    right = (ext[16, :-1] - law[0][1:] - car_end[0], ext[17, :-1] - law[1][1:] - car_end[1])
                 else:  # beta, smooth over a sample
                     centre = (0.5 * (left[0] + right[0]), 0.5 * (left[1] + right[1]))
             rates = [
@@ -212,11 +229,16 @@ class Attribution:
                 np.cumsum(steps, out=turned)
                 turned += self.carry[j]
             self.carry[j] = turned[-1]
+            if name == "carousel" and commanded is not None:
+                turned = turned + commanded[:n]  # the measured angle takes the command out
             series[name] = -self.filters[name](turned)  # the measured angle is minus phi
-        self.prev = tr[:18, -1:].copy()
+        self.prev, self.prev_wc = tr[:18, -1:].copy(), wc[-1:].copy()
         x, y, vx, vy = tr[0:4]
         phi_true = self.unwrap(orbit_angle(x, y, vx, vy, self.w0))
-        readout = measured + self.filters["true"](phi_true)
+        # The readout: eq. 11 on the estimates against on the true states, low-passed; the
+        # measured angle has the commanded turn taken out, so it is put back here.
+        raw = phi_true if commanded is None else phi_true + commanded[:n]
+        readout = measured + self.filters["true"](raw)
         if self.half_turns is None:  # the two inclinations were unwrapped from their own start
             self.half_turns = round(float(readout[0]) / math.pi)
         series["readout"] = readout - self.half_turns * math.pi

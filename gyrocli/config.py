@@ -317,10 +317,51 @@ class Observer(_Block):
     )
 
 
+class Carousel(_Block):
+    rate_dps: float = Field(0.0, description="rate the virtual carousel turns the orbit at (deg/s); 0: off")
+    until_s: NonNegative = Field(0.0, description="the carousel stops at this time (s)")
+    fade_s: NonNegative = Field(0.01, description="its rate fades out (cosine) over this long before (s)")
+
+    @model_validator(mode="after")
+    def _window(self) -> Carousel:
+        if self.rate_dps != 0 and not (0 < self.fade_s <= self.until_s):
+            raise ValueError("fade_s: must be > 0 and at most until_s when the carousel runs")
+        return self
+
+
+class Park(_Block):
+    enabled: bool = Field(
+        False,
+        description="after the start-up fit, turn the orbit onto a principal axis of the fitted stiffness",
+    )
+    axis: Literal["auto", "stiff", "soft"] = Field(
+        "auto",
+        description="auto: the axis whose perpendicular has its natural frequency nearest w0 (the "
+        "position estimate's noise then turns the orbit least); stiff, soft: that axis",
+    )
+    duration_s: Positive = Field(0.04, description="how long the turn takes (s)")
+    fade_s: Positive = Field(0.01, description="the turn's rate fades out (cosine) over this long (s)")
+
+    @model_validator(mode="after")
+    def _fade(self) -> Park:
+        if self.fade_s > self.duration_s:
+            raise ValueError("fade_s: must be at most duration_s")
+        return self
+
+
 class Controller(_Block):
     w0_hz: Positive = Field(3200.0, description="designated resonant frequency w0/(2 pi) (Hz)")
     use_true_parameters: bool = Field(
         False, description="cancel the true parameters (the paper's ideal compensation, section 6)"
+    )
+    carousel: Carousel = Field(
+        default_factory=Carousel,
+        description="virtual carousel (beyond the paper): a Coriolis force in the control turns the "
+        "orbit through every orientation during a calibration, for the start-up fit",
+    )
+    park: Park = Field(
+        default_factory=Park,
+        description="after the start-up fit, turn the orbit to the orientation where it drifts least",
     )
 
 
@@ -431,6 +472,14 @@ class Scenario(_Block):
             raise ValueError("observer.startup_fit_s: needs continuous control and velocity readings")
         if 0 < sim.duration <= fit:
             raise ValueError(f"observer.startup_fit_s: {fit:g} s is not inside the run")
+        car, park = self.controller.carousel, self.controller.park
+        if park.enabled and fit <= 0:
+            raise ValueError("controller.park: needs the start-up fit (observer.startup_fit_s)")
+        if park.enabled and car.rate_dps != 0 and car.until_s > fit:
+            raise ValueError(
+                f"controller.carousel.until_s: {car.until_s:g} s is after the start-up fit ({fit:g} s), "
+                "where the orbit is parked"
+            )
         nyquist = sim.sample_rate / 2
         natural = max(math.sqrt(p.kxx / p.m), math.sqrt(p.kyy / p.m)) / (2 * math.pi)
         tones = [self.excitation.x.frequency_hz, self.excitation.y.frequency_hz]

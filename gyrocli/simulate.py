@@ -103,6 +103,9 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     p[L.P_SUB] = float(sim.substeps)
     p[L.P_RUNAWAY] = sim.runaway_m
     p[L.P_USE_TRUE] = float(scenario.controller.use_true_parameters)
+    car = scenario.controller.carousel
+    p[L.P_CAROUSEL] = math.radians(car.rate_dps)
+    p[L.P_CAROUSEL_END], p[L.P_CAROUSEL_FADE] = car.until_s, car.fade_s
     p[L.P_CENTRIFUGAL] = float(pl.centrifugal)
     p[L.P_ANGACC] = float(pl.angular_acceleration)
     p[L.P_SAMPLED] = float(sim.mode == "sampled")
@@ -288,6 +291,7 @@ def run(
     dec = sc.output.decimate if sc.output.traces else 0
     kept: dict[str, list[np.ndarray]] = {}
     truth_angle = 0.0  # integral of the true rate (rad)
+    carousel_angle = 0.0  # what the virtual carousel turned the orbit by (rad)
     rate_angle = 0.0  # integral of the estimated rate (rad)
     truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
     kernel_seconds = 0.0
@@ -304,6 +308,9 @@ def run(
         p[[L.P_M, L.P_KXX, L.P_KYY, L.P_KXY, L.P_DXX, L.P_DYY, L.P_DXY]] = [true_phys[k] for k in PARAMETERS]
         exo = exogenous(sc, k0, n)
         noise = draw_noise(rng, sc.noise.per_sample(fs), n)
+        # The virtual carousel's rate over the chunk, as the kernel will apply it (the start-up
+        # fit may re-program it for the next chunks, to park the orbit).
+        turning = carousel_rates(p, (k0 + np.arange(n)) * dt)
         trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
         resets_before = state[L.S_NRESET]
         status_code, done, secs = step(p, exo, noise, state, gamma, trace, 1)
@@ -320,6 +327,19 @@ def run(
         # Angles: eq. 11 on the estimates, unwrapped, low-passed; the rotation is -LPF(phi).
         states = tr[4:8] if sc.angle.flow == "lowpass" else [f(u) for f, u in zip(band_filters, tr[4:8])]
         phi = unwrap(orbit_angle(*states, w0))
+        # The carousel turns the orbit on command, at -wc like a rate wc would: what it turned
+        # so far is added back, so that the angle measured is the gyro's rotation alone.
+        commanded = None
+        if turning.any():
+            commanded = np.empty(done)
+            commanded[0] = carousel_angle
+            np.cumsum(turning[: done - 1] * dt, out=commanded[1:])
+            commanded[1:] += carousel_angle
+        carousel_angle += float(turning[:done].sum() * dt)
+        if carousel_angle:
+            if commanded is None:
+                commanded = np.full(done, carousel_angle)
+            phi = phi + commanded
         measured = -lpf(phi)
         # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
         om = exo[:, 0]
@@ -359,7 +379,9 @@ def run(
         acc.angle_unc.add(k0, err)
         if allan is not None:
             allan.add(k0, measured - truth, omega_hat - omega_true)
-        split_rows = None if split is None else split.add(k0, tr, truth, measured, true_phys)
+        split_rows = None
+        if split is not None:
+            split_rows = split.add(k0, tr, truth, measured, true_phys, turning, commanded)
         acc.rate_int.add(k0, np.degrees(rate_int - truth))
         w = acc.omega.slice(k0, done)
         acc.omega.add(k0 + w.start, np.degrees(omega_hat[w] - omega_true[w]))
@@ -503,6 +525,36 @@ def _allan_summary(curves: dict) -> dict:
 FADED_S = 1.0e9
 
 
+def carousel_rates(p: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The virtual carousel's rate (rad/s) at the sample starts ``t``, as the kernel has it:
+    constant, then a cosine fade to 0 at its end (docs/kernel.md)."""
+    rate, end, fade = p[L.P_CAROUSEL], p[L.P_CAROUSEL_END], p[L.P_CAROUSEL_FADE]
+    if rate == 0.0:
+        return np.zeros(t.size)
+    left = np.clip(end - t, 0.0, None)
+    fading = rate * 0.5 * (1.0 - np.cos(np.pi * left / max(fade, 1e-300)))
+    return np.where(t >= end, 0.0, np.where(left >= fade, rate, fading))
+
+
+def park_turn(theta: np.ndarray, phi: float, axis: str, w0: float) -> float:
+    """The turn (rad, within +-pi/2) that brings an orbit inclined at ``phi`` onto a principal
+    axis of the fitted stiffness (theta's kxx/m, kyy/m, kxy/m).
+
+    Why: the controller cancels K/m - w0^2 on the position estimate, so the estimate's noise
+    becomes a force. Along a principal axis that force has no cross term; what turns the
+    orbit is then the force across it, (k_across - w0^2) times the estimate's error across,
+    least when the axis across has its natural frequency nearest w0 ("auto").
+    """
+    k = np.array([[theta[1], theta[3]], [theta[3], theta[2]]])
+    values, vectors = np.linalg.eigh(k)  # ascending: soft axis first
+    if axis == "auto":
+        # The orbit along axis i has the other axis across it.
+        axis = "stiff" if abs(values[0] - w0 * w0) <= abs(values[1] - w0 * w0) else "soft"
+    v = vectors[:, 1 if axis == "stiff" else 0]
+    target = math.atan2(v[1], v[0])
+    return (target - phi + math.pi / 2) % math.pi - math.pi / 2
+
+
 def _startup_fit(
     sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarray, record: np.ndarray, dt: float
 ) -> float:
@@ -538,6 +590,16 @@ def _startup_fit(
     else:
         gamma[:] = cov.ravel()
     state[L.S_TRESET] = state[L.S_CLOCK] - FADED_S
+    park = sc.controller.park
+    if park.enabled:
+        # The carousel, re-programmed: turn the orbit by the park angle from now on. A rate wc
+        # turns eq. 11's inclination at -wc, and the cosine fade turns half its length's worth.
+        w0 = math.sqrt(p[L.P_W0SQ])
+        phi = float(orbit_angle(*state[4:8], w0))
+        turn = park_turn(state[L.S_THETA], phi, park.axis, w0)
+        p[L.P_CAROUSEL] = -turn / (park.duration_s - park.fade_s / 2)
+        p[L.P_CAROUSEL_END] = state[L.S_CLOCK] + park.duration_s
+        p[L.P_CAROUSEL_FADE] = park.fade_s
     return rms, True
 
 

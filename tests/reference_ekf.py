@@ -63,27 +63,45 @@ class Setup:
         self.q = p[lay.E_Q:lay.E_Q + NE].copy()
         self.r = p[lay.E_R:lay.E_R + 2].copy()
         self.alpha0, self.alpha1, self.fade_tau = p[lay.E_ALPHA], p[lay.E_ALPHA_END], p[lay.E_FADE_TAU]
+        self.carousel, self.carousel_end = p[lay.P_CAROUSEL], p[lay.P_CAROUSEL_END]
+        self.carousel_fade = p[lay.P_CAROUSEL_FADE]
         # The measured filter states: x, y (position) or vx, vy (velocity).
         self.meas = (0, 1) if self.meas_pos else (2, 3)
 
 
-def feedback(est: np.ndarray, th: np.ndarray, s: Setup) -> np.ndarray:
-    """Eq. 5 without beta on the estimate ``est = [x, y, vx, vy]``."""
+def carousel_rate(s: Setup, t: float) -> float:
+    """The virtual carousel's rate at time ``t`` (rad/s)."""
+    if s.carousel == 0.0 or t >= s.carousel_end:
+        return 0.0
+    left = s.carousel_end - t
+    if left >= s.carousel_fade:
+        return s.carousel
+    return s.carousel * 0.5 * (1.0 - math.cos(math.pi * left / s.carousel_fade))
+
+
+def feedback(est: np.ndarray, th: np.ndarray, s: Setup, t: float) -> np.ndarray:
+    """Eq. 5 without beta on the estimate ``est = [x, y, vx, vy]``, plus the virtual
+    carousel's Coriolis force at time ``t``."""
     pos, vel = est[0:2], est[2:4]
     if s.use_true:
         K = np.array([[s.kxx, s.kxy], [s.kxy, s.kyy]])
         D = np.array([[s.dxx, s.dxy], [s.dxy, s.dyy]])
-        return D @ vel + K @ pos - s.m * s.w0sq * pos
-    Km = np.array([[th[1], th[3]], [th[3], th[2]]])
-    Dm = np.array([[th[4], th[6]], [th[6], th[5]]])
-    return (Dm @ vel + Km @ pos - s.w0sq * pos) / th[7]
+        mh = s.m
+        f = D @ vel + K @ pos - s.m * s.w0sq * pos
+    else:
+        Km = np.array([[th[1], th[3]], [th[3], th[2]]])
+        Dm = np.array([[th[4], th[6]], [th[6], th[5]]])
+        mh = 1.0 / th[7]
+        f = (Dm @ vel + Km @ pos - s.w0sq * pos) / th[7]
+    wc = carousel_rate(s, t)
+    return f + 2.0 * mh * wc * np.array([vel[1], -vel[0]])
 
 
 def control(X: np.ndarray, s: Setup, bx: float, by: float) -> np.ndarray:
     """What the actuators apply now: eq. 5 on the estimate, or the DAC's held value."""
     if s.sampled:
         return X[lay.S_UHELD].copy()
-    return feedback(X[4:8], X[8:16], s) + np.array([bx, by])
+    return feedback(X[4:8], X[8:16], s, X[lay.S_CLOCK]) + np.array([bx, by])
 
 
 def quantize(v: np.ndarray, lsb: float, fs: float) -> np.ndarray:
@@ -102,7 +120,7 @@ def sample_control(X: np.ndarray, s: Setup, bx: float, by: float) -> None:
         pos, vel = est[0:2].copy(), est[2:4].copy()
         est[0:2] = pos * c + vel / s.w0 * sn
         est[2:4] = -pos * s.w0 * sn + vel * c
-    fb = feedback(est, X[8:16], s)
+    fb = feedback(est, X[8:16], s, X[lay.S_CLOCK])
     if s.sinc:
         g = 0.5 * s.w0 * s.dt
         fb = fb / (math.sin(g) / g)

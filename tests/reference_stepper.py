@@ -75,7 +75,7 @@ __all__ = [
 NTHETA = 8
 # The layout docs/kernel.md describes. A gyrocli/_layout.py with other sizes is a kernel the
 # spec (and so this transcription) does not describe yet: refuse it rather than guess.
-SPEC_NS, SPEC_NP = 74, 69
+SPEC_NS, SPEC_NP = 74, 72
 SPEC_MAXDELAY = 8
 _DIAG = np.diag_indices(NTHETA)
 _UPPER = np.triu_indices(NTHETA, 1)  # strictly upper triangle of Gamma, mirrored down
@@ -166,6 +166,9 @@ class Params:
     det_hold: float
     det_invvar: float
     reset: np.ndarray
+    carousel: float = 0.0
+    carousel_end: float = 0.0
+    carousel_fade: float = 0.0
 
     @classmethod
     def from_array(cls, p: np.ndarray) -> Params:
@@ -224,6 +227,9 @@ class Params:
             det_invvar=float(p[lay.P_DET_INVVAR]),
             # Only the adapted estimates are re-opened.
             reset=p[lay.P_RESET : lay.P_RESET + NTHETA] * p[lay.P_MASK : lay.P_MASK + NTHETA],
+            carousel=float(p[lay.P_CAROUSEL]),
+            carousel_end=float(p[lay.P_CAROUSEL_END]),
+            carousel_fade=float(p[lay.P_CAROUSEL_FADE]),
         )
 
     @property
@@ -237,8 +243,19 @@ class Params:
 # ---------------------------------------------------------------------------------------------
 
 
-def feedback(th: np.ndarray, obs: np.ndarray, par: Params) -> np.ndarray:
-    """Feedback part of the control law (eq. 5 without beta) on a state estimate.
+def carousel_rate(par: Params, t: float) -> float:
+    """The virtual carousel's rate at time ``t`` (rad/s): constant, then a cosine fade to 0."""
+    if par.carousel == 0.0 or t >= par.carousel_end:
+        return 0.0
+    left = par.carousel_end - t
+    if left >= par.carousel_fade:
+        return par.carousel
+    return par.carousel * 0.5 * (1.0 - math.cos(math.pi * left / par.carousel_fade))
+
+
+def feedback(th: np.ndarray, obs: np.ndarray, par: Params, t: float = 0.0) -> np.ndarray:
+    """Feedback part of the control law (eq. 5 without beta) on a state estimate, plus the
+    virtual carousel's Coriolis force at time ``t``.
 
     Parameters
     ----------
@@ -248,6 +265,8 @@ def feedback(th: np.ndarray, obs: np.ndarray, par: Params) -> np.ndarray:
         State estimate ``[xh, yh, vxh, vyh]`` (the observer's, or its prediction).
     par : Params
         Supplies ``w0sq`` and, with ``P_USE_TRUE``, the true plant the law then cancels.
+    t : float
+        The state's clock (s): the time at the start of the sample, at every RK4 stage.
 
     Returns
     -------
@@ -257,16 +276,20 @@ def feedback(th: np.ndarray, obs: np.ndarray, par: Params) -> np.ndarray:
     xh, yh, vxh, vyh = obs
     if par.use_true:
         # Ideal compensation: the true parameters, still on the estimated state.
+        mh = par.m
         fbx = par.dxx * vxh + par.dxy * vyh + par.kxx * xh + par.kxy * yh - par.m * par.w0sq * xh
         fby = par.dxy * vxh + par.dyy * vyh + par.kxy * xh + par.kyy * yh - par.m * par.w0sq * yh
-        return np.array([fbx, fby])
-    mh = 1.0 / th[7]
-    fbx = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - par.w0sq * xh)
-    fby = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - par.w0sq * yh)
-    return np.array([fbx, fby])
+    else:
+        mh = 1.0 / th[7]
+        fbx = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - par.w0sq * xh)
+        fby = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - par.w0sq * yh)
+    wc = carousel_rate(par, t)
+    return np.array([fbx + 2.0 * mh * wc * vyh, fby - 2.0 * mh * wc * vxh])
 
 
-def controller(th: np.ndarray, obs: np.ndarray, par: Params, bx: float, by: float) -> np.ndarray:
+def controller(
+    th: np.ndarray, obs: np.ndarray, par: Params, bx: float, by: float, t: float = 0.0
+) -> np.ndarray:
     """Continuous-mode control force of eq. 5: the feedback plus beta, outside the bracket.
 
     Parameters
@@ -279,13 +302,15 @@ def controller(th: np.ndarray, obs: np.ndarray, par: Params, bx: float, by: floa
         Parameters (see :func:`feedback`).
     bx, by : float
         External force beta.
+    t : float
+        The state's clock (s), for the virtual carousel.
 
     Returns
     -------
     numpy.ndarray
         ``[ux, uy]`` (N).
     """
-    return feedback(th, obs, par) + np.array([bx, by])
+    return feedback(th, obs, par, t) + np.array([bx, by])
 
 
 def plant_rhs(
@@ -637,7 +662,7 @@ def rhs(
         u = state[lay.S_UHELD].copy()  # the DAC's zero-order hold
         e = np.asarray(e_held, dtype=np.float64)
     else:
-        u = controller(th, obs, par, beta[0], beta[1])
+        u = controller(th, obs, par, beta[0], beta[1], state[lay.S_CLOCK])
         e = innovation(plant, obs, noise, par.meas_pos)
     psi = regressors(obs, u, par)
     z = filter_outputs(eps, par.meas_pos)
@@ -817,7 +842,7 @@ def sample_start(
     z = quantize(z, par.adc_lsb, par.adc_fs)
     e_held = z - (obs[0:2] if par.meas_pos else obs[2:4])
     est = predict(obs, par) if par.predict else obs.copy()
-    fb = feedback(th, est, par)
+    fb = feedback(th, est, par, state[lay.S_CLOCK])
     if par.sinc:
         half = 0.5 * par.w0 * par.dt
         fb = fb / (math.sin(half) / half)
@@ -927,7 +952,7 @@ def trace_row(state: np.ndarray, exo_row: np.ndarray, z: np.ndarray, par: Params
     if par.sampled:
         u = state[lay.S_UHELD].copy()
     else:
-        u = controller(th, obs, par, exo_row[1], exo_row[2])
+        u = controller(th, obs, par, exo_row[1], exo_row[2], state[lay.S_CLOCK])
     return np.concatenate([plant, obs, th, u, z])
 
 

@@ -234,3 +234,50 @@ def test_reset_lets_the_estimates_follow_the_jump():
 def test_change_detection_is_validated():
     with pytest.raises(ScenarioError, match="observer.change_detection.window_s"):
         load_scenario(PAPER, {"observer.change_detection.window_s": 0.0})
+
+
+def _inclination_deg(res, t0, t1):
+    """Mean eq. 11 inclination (deg, unwrapped) of the true orbit over [t0, t1)."""
+    from gyrocli.angle import orbit_angle
+
+    tr, w0 = res.traces, 2 * math.pi * res.scenario.controller.w0_hz
+    phi = np.unwrap(2 * orbit_angle(tr["x"], tr["y"], tr["vx"], tr["vy"], w0)) / 2
+    sel = (res.time >= t0) & (res.time < t1)
+    return math.degrees(phi[sel].mean())
+
+
+def test_carousel_turns_the_orbit_by_its_command_and_the_angle_takes_it_out():
+    # Reference: the commanded turn, the integral of the rate profile: 1000 deg/s for 20 ms,
+    # then a cosine fade over 10 ms (half of it), 25 deg. Nothing adapts, so that only the
+    # carousel's force differs between the two runs.
+    quiet = {"rate.amplitude_dps": 0.0, "observer.initial_error": 0.0, "observer.adapt": []}
+    quiet["noise.sigma"] = 1e-9
+    carousel = {"rate_dps": 1000.0, "until_s": 0.03, "fade_s": 0.01}
+    off = run(short_scenario(**quiet))
+    on = run(short_scenario(**quiet, **{"controller.carousel": carousel}))
+    turned = _inclination_deg(on, 0.035, 0.045) - _inclination_deg(off, 0.035, 0.045)
+    assert turned == pytest.approx(-25.0, abs=1.0)  # a rate wc turns eq. 11 at -wc
+    late = on.time > 0.035
+    moved = on.traces["angle_measured"][late] - off.traces["angle_measured"][late]
+    assert np.abs(moved).max() < 1.0  # the measured angle has the commanded 25 deg taken out
+
+
+@pytest.mark.parametrize(("axis", "index"), [("stiff", 1), ("soft", 0), ("auto", 1)])
+def test_park_turns_the_orbit_onto_a_principal_axis_of_the_stiffness(axis, index):
+    # Reference: numpy's eigenvectors of the true stiffness matrix. "auto" picks the axis whose
+    # perpendicular has its natural frequency nearest w0: here the soft one (2.89 kHz against
+    # 3.76, w0 3.2), so the orbit goes onto the stiff axis.
+    sc = short_scenario(
+        **{
+            "rate.start_s": 0.04,
+            "observer.startup_fit_s": 0.02,
+            "controller.park": {"enabled": True, "axis": axis, "duration_s": 0.01, "fade_s": 0.003},
+        }
+    )
+    res = run(sc)
+    assert res.metrics["startup_fit_taken"]
+    p = sc.plant
+    vectors = np.linalg.eigh(np.array([[p.kxx, p.kxy], [p.kxy, p.kyy]]))[1]
+    target = math.degrees(math.atan2(vectors[1, index], vectors[0, index]))
+    got = _inclination_deg(res, 0.032, 0.038)
+    assert (got - target + 90.0) % 180.0 - 90.0 == pytest.approx(0.0, abs=1.5)

@@ -30,6 +30,9 @@ EXPECT = {
     "unknown_rate_kind": "rate",
     "unknown_observer": "observer.kind",
     "unknown_initial_error_key": "observer.initial_error",
+    "park_without_fit": "controller.park",
+    "carousel_fade_too_long": "fade_s",
+    "carousel_after_park": "controller.carousel.until_s",
 }
 
 

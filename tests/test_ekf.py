@@ -49,6 +49,8 @@ CASES = {
                      "observer.ekf.q_velocity": 1e-8, "observer.ekf.q_position": 1e-18,
                      "observer.ekf.q_omega": 10.0,
                      "observer.ekf.p0_params": {"kxx_m": 0.1, "inv_m": 0.3}},
+    # 300 samples = 1.5 ms: the carousel runs, then fades out over 0.5-1 ms.
+    "carousel": {"controller.carousel": {"rate_dps": 3000.0, "until_s": 1e-3, "fade_s": 5e-4}},
     "sampled": {"simulation.mode": "sampled", "simulation.delay_samples": 2,
                 "simulation.predict": True, "simulation.sinc_correction": True,
                 "simulation.dac_bits": 12, "simulation.adc_bits": 14},

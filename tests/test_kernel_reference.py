@@ -116,6 +116,7 @@ CHANGE_DETECTION = (
 ) + tuple((lay.P_RESET + i, 1.0 if i == 0 else 1e-4) for i in range(8))
 
 
+CAROUSEL = ((lay.P_CAROUSEL, 50.0), (lay.P_CAROUSEL_END, 7.5e-3), (lay.P_CAROUSEL_FADE, 2.5e-3))
 CASES = {
     "ls-paper-direction": Case(1, 0, 0),
     "ls-filtered": Case(1, 1, 0),
@@ -171,6 +172,11 @@ CASES = {
     # (2.5 ms) restarts at each.
     "change-detection": Case(
         1, 1, 0, 1, dataclasses.replace(DEFAULTS, qdecay=2.5e-3), CHANGE_DETECTION
+    ),
+    # The virtual carousel: 50 rad/s, fading out over 5-7.5 ms of the 12.5 ms run.
+    "carousel": Case(1, 1, 0, 1, DEFAULTS, CAROUSEL),
+    "carousel-use-true-sampled-predict": Case(
+        1, 1, 0, 1, DEFAULTS, CAROUSEL + SAMPLED + PREDICT_SINC + ((lay.P_USE_TRUE, 1.0),)
     ),
 }
 # The cases written for the 53-state kernel run with sub = 1 and 2. Of the new ones (a

@@ -1,0 +1,2 @@
+controller:
+  park: {enabled: true}
