@@ -14,10 +14,11 @@ import numpy as np
 
 from gyrocli import _layout as lay
 
-# The change detector is shared with the Lyapunov loop: one reference of it, loaded from this
+# The change detector and the carousel's rate profile are shared with the Lyapunov loop (the
+# same attribute names carry them here): one reference of each, loaded from this
 # folder whichever way this module was (pytest, ``tests.`` package, or a file path).
 try:
-    from tests.reference_stepper import Params, change_detected
+    from tests.reference_stepper import Params, carousel_rate, change_detected
 except ImportError:
     import importlib.util
     import sys
@@ -30,7 +31,7 @@ except ImportError:
     if _stepper is None:
         _stepper = sys.modules["reference_stepper"] = importlib.util.module_from_spec(_spec)
         _spec.loader.exec_module(_stepper)  # registered first: its dataclasses look it up
-    Params, change_detected = _stepper.Params, _stepper.change_detected
+    Params, change_detected, carousel_rate = _stepper.Params, _stepper.change_detected, _stepper.carousel_rate
 
 NE = 13
 
@@ -67,16 +68,6 @@ class Setup:
         self.carousel_fade = p[lay.P_CAROUSEL_FADE]
         # The measured filter states: x, y (position) or vx, vy (velocity).
         self.meas = (0, 1) if self.meas_pos else (2, 3)
-
-
-def carousel_rate(s: Setup, t: float) -> float:
-    """The virtual carousel's rate at time ``t`` (rad/s)."""
-    if s.carousel == 0.0 or t >= s.carousel_end:
-        return 0.0
-    left = s.carousel_end - t
-    if left >= s.carousel_fade:
-        return s.carousel
-    return s.carousel * 0.5 * (1.0 - math.cos(math.pi * left / s.carousel_fade))
 
 
 def feedback(est: np.ndarray, th: np.ndarray, s: Setup, t: float) -> np.ndarray:
