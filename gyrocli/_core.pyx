@@ -46,7 +46,7 @@ cdef enum:
                       # parameter block) at a reset, scaled units
     P_CAROUSEL = 69   # virtual carousel: the rate it imposes (rad/s), 0: off
     P_CAROUSEL_END = 70   # ... until this time (s)
-    P_CAROUSEL_RAMP = 71  # ... fading out (cosine) over this long before the end (s)
+    P_CAROUSEL_FADE = 71  # ... fading out (cosine) over this long before the end (s)
     NP = 72
     S_CLOCK = 52
     S_UHELD = 53      # the control held by the DAC over the current sample (sampled mode)
@@ -88,7 +88,7 @@ cdef struct Params:
     double w0
     double det_gain, det_thresh, det_hold, det_invvar
     double reset[8]
-    double carousel, carousel_end, carousel_ramp
+    double carousel, carousel_end, carousel_fade
 
 
 cdef Params fill_params(const double[::1] p):
@@ -130,7 +130,7 @@ cdef Params fill_params(const double[::1] p):
         P.reset[j] = p[P_RESET + j] * p[P_MASK + j]
     P.carousel = p[P_CAROUSEL]
     P.carousel_end = p[P_CAROUSEL_END]
-    P.carousel_ramp = p[P_CAROUSEL_RAMP]
+    P.carousel_fade = p[P_CAROUSEL_FADE]
     return P
 
 
@@ -140,9 +140,9 @@ cdef inline double carousel_rate(const Params* P, double t) noexcept nogil:
     if P.carousel == 0.0 or t >= P.carousel_end:
         return 0.0
     left = P.carousel_end - t
-    if left >= P.carousel_ramp:
+    if left >= P.carousel_fade:
         return P.carousel
-    return P.carousel * 0.5 * (1.0 - cos(3.141592653589793 * left / P.carousel_ramp))
+    return P.carousel * 0.5 * (1.0 - cos(3.141592653589793 * left / P.carousel_fade))
 
 
 cdef inline bint change_detected(const Params* P, double* X, double zx, double zy) noexcept nogil:
@@ -477,7 +477,7 @@ def simulate(const double[::1] p, const double[:, ::1] exo, const double[:, ::1]
              double[::1] state, double[::1] gamma, double[:, :] trace, int decimate):
     """Advance the closed loop by ``noise.shape[0]`` samples; see ``docs/kernel.md``.
 
-    ``state`` (71) and ``gamma`` (64) are updated in place, so consecutive calls continue a
+    ``state`` (74) and ``gamma`` (64) are updated in place, so consecutive calls continue a
     run.  ``trace`` may have any strides: a Fortran-ordered array gives each signal
     contiguous.  Returns ``(status, steps_done, kernel_seconds)``.
     """

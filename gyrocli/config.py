@@ -24,7 +24,9 @@ class ScenarioError(ValueError):
 
 
 class _Block(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True)
+    # NaN and infinity are refused in every float: a NaN gain or time would otherwise only
+    # show as a diverged run.
+    model_config = ConfigDict(extra="forbid", validate_default=True, allow_inf_nan=False)
 
 
 Positive = Annotated[float, Field(gt=0)]
@@ -324,6 +326,8 @@ class Carousel(_Block):
 
     @model_validator(mode="after")
     def _window(self) -> Carousel:
+        if self.rate_dps != 0 and self.until_s <= 0:
+            raise ValueError("until_s: must be > 0 when the carousel runs (rate_dps is not 0)")
         if self.rate_dps != 0 and not (0 < self.fade_s <= self.until_s):
             raise ValueError("fade_s: must be > 0 and at most until_s when the carousel runs")
         return self
@@ -473,8 +477,19 @@ class Scenario(_Block):
         if 0 < sim.duration <= fit:
             raise ValueError(f"observer.startup_fit_s: {fit:g} s is not inside the run")
         car, park = self.controller.carousel, self.controller.park
+        if car.rate_dps != 0 and (sim.mode != "continuous" or self.angle.flow != "lowpass"):
+            # The commanded turn is taken out of phi as applied: a hold, a delay line or a
+            # band-pass in front of eq. 11 would delay it.
+            raise ValueError("controller.carousel: needs continuous control and angle.flow: lowpass")
         if park.enabled and fit <= 0:
             raise ValueError("controller.park: needs the start-up fit (observer.startup_fit_s)")
+        if park.enabled and self.angle.flow != "lowpass":
+            raise ValueError("controller.park: needs angle.flow: lowpass")
+        if park.enabled and fit + park.duration_s > self.metrics.angle_window[0] + 1e-12:
+            raise ValueError(
+                f"controller.park: the turn ends at {fit + park.duration_s:g} s, inside the angle "
+                f"window (from {self.metrics.angle_window[0]:g} s): fit earlier or shorten duration_s"
+            )
         if park.enabled and car.rate_dps != 0 and car.until_s > fit:
             raise ValueError(
                 f"controller.carousel.until_s: {car.until_s:g} s is after the start-up fit ({fit:g} s), "

@@ -1002,6 +1002,7 @@ ATTRIBUTION_COLORS = {
     "position_estimate": EST_COLOR,
     "velocity_estimate": "#8a2be2",
     "excitation": ALT_COLOR,
+    "carousel": "#8b4513",
     "readout": "#4682b4",
     "filter": "#999999",
     "rest": "#555555",

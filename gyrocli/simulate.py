@@ -296,6 +296,7 @@ def run(
     truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
     kernel_seconds = 0.0
     fit_rms, fit_taken = None, None
+    park_turn = None  # the turn the park commanded (rad), if it ran
     reset_times: list[float] = []  # detected changes (observer.change_detection)
     status_code, steps = L.STATUS_OK, 0
     sub = sim.substeps
@@ -320,15 +321,19 @@ def run(
         if k0 < fit_at:
             fit_record.append(np.array(trace[:done, 16:20]))  # ux, uy, zx, zy
             if k0 + done == fit_at and status_code == L.STATUS_OK:
-                fit_rms, fit_taken = _startup_fit(sc, p, state, gamma, np.concatenate(fit_record), dt)
+                fit_rms, fit_taken, park_turn = _startup_fit(
+                    sc, p, state, gamma, np.concatenate(fit_record), dt
+                )
         # One signal per row, contiguous: every step below reads whole rows.
         tr = trace[:done].T
 
         # Angles: eq. 11 on the estimates, unwrapped, low-passed; the rotation is -LPF(phi).
         states = tr[4:8] if sc.angle.flow == "lowpass" else [f(u) for f, u in zip(band_filters, tr[4:8])]
         phi = unwrap(orbit_angle(*states, w0))
-        # The carousel turns the orbit on command, at -wc like a rate wc would: what it turned
-        # so far is added back, so that the angle measured is the gyro's rotation alone.
+        # The carousel turns the orbit on command, at -wc like a rate wc would: the commanded
+        # turn is added back. Its force acts on the estimated velocity and mass, so the orbit
+        # turns by somewhat more or less while they converge: the angle keeps that as a
+        # constant offset, and its zero is in effect set when the carousel stops.
         commanded = None
         if turning.any():
             commanded = np.empty(done)
@@ -458,6 +463,8 @@ def run(
         # Change detection: how many resets, and when the first came (the detection delay).
         "startup_fit_rms_um_s": None if fit_rms is None else fit_rms * 1e6,
         "startup_fit_taken": fit_taken,
+        # controller.park: the turn it commanded (None: no park, or the fit was refused).
+        "park_turn_deg": None if park_turn is None else math.degrees(park_turn),
         "resets": int(state[L.S_NRESET]),
         "first_reset_s": reset_times[0] if reset_times else None,
         "lag_s": lag,
@@ -557,7 +564,7 @@ def park_turn(theta: np.ndarray, phi: float, axis: str, w0: float) -> float:
 
 def _startup_fit(
     sc: Scenario, p: np.ndarray, state: np.ndarray, gamma: np.ndarray, record: np.ndarray, dt: float
-) -> float:
+) -> tuple[float, bool, float | None]:
     """Fit the plant to the record so far and hand the result to the observer, in place.
 
     The estimates become the fit's; the gain (Gamma, or the EKF's rate and parameter block)
@@ -567,7 +574,8 @@ def _startup_fit(
 
     A fit whose residual stands more than 5 standard errors above the noise does not explain
     the record (the rate was not constant, say) and is not handed over: the observer goes on
-    as if there had been no fit. Returns the RMS residual (m/s) and whether it was taken.
+    as if there had been no fit. Returns the RMS residual (m/s), whether it was taken, and the
+    turn the park commanded (rad; None without a park).
     """
     from .startup_fit import fit
 
@@ -577,7 +585,7 @@ def _startup_fit(
     # The mean square of k Gaussian residuals has a relative std sqrt(2/k): the RMS, half that.
     limit = assumed_noise(sc) * (1.0 + 5.0 / math.sqrt(2.0 * readings.size))
     if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(cov)) and rms <= limit):
-        return rms, False
+        return rms, False, None
     adapt = p[L.P_MASK : L.P_MASK + 8] > 0
     state[L.S_THETA] = np.where(adapt, theta, state[L.S_THETA])
     cov = cov * np.outer(adapt, adapt)
@@ -600,7 +608,8 @@ def _startup_fit(
         p[L.P_CAROUSEL] = -turn / (park.duration_s - park.fade_s / 2)
         p[L.P_CAROUSEL_END] = state[L.S_CLOCK] + park.duration_s
         p[L.P_CAROUSEL_FADE] = park.fade_s
-    return rms, True
+        return rms, True, turn
+    return rms, True, None
 
 
 def _breakpoints(sc: Scenario, n_total: int) -> list[int]:

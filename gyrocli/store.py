@@ -56,7 +56,8 @@ SIGNALS: dict[str, tuple[str, str, str, str]] = {
     "uy": ("control", "uy", "N", "control force y"),
     "zx": ("measurement", "zx", "m/s", "measured x (velocity, or position in m)"),
     "zy": ("measurement", "zy", "m/s", "measured y (velocity, or position in m)"),
-    "phi": ("angle", "phi", "deg", "orbit inclination from the estimates, eq. 11, unwrapped"),
+    "phi": ("angle", "phi", "deg", "orbit inclination from the estimates, eq. 11, unwrapped, "
+            "plus the turn the virtual carousel was commanded to give"),
     "angle_measured": ("angle", "angle_measured", "deg", "rotation angle -LPF(phi), offset removed"),
     "angle_true": ("angle", "angle_true", "deg", "true rotation angle, integral of the rate"),
     "angle_rate_integrated": ("angle", "angle_rate_integrated", "deg", "integral of the estimated rate"),

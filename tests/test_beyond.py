@@ -256,10 +256,12 @@ def test_carousel_turns_the_orbit_by_its_command_and_the_angle_takes_it_out():
     off = run(short_scenario(**quiet))
     on = run(short_scenario(**quiet, **{"controller.carousel": carousel}))
     turned = _inclination_deg(on, 0.035, 0.045) - _inclination_deg(off, 0.035, 0.045)
-    assert turned == pytest.approx(-25.0, abs=1.0)  # a rate wc turns eq. 11 at -wc
-    late = on.time > 0.035
-    moved = on.traces["angle_measured"][late] - off.traces["angle_measured"][late]
-    assert np.abs(moved).max() < 1.0  # the measured angle has the commanded 25 deg taken out
+    assert turned == pytest.approx(-25.0, abs=0.3)  # a rate wc turns eq. 11 at -wc (-24.85)
+    # The measured angle has the commanded turn taken out while it grows, from 5 ms on (the
+    # observer's own start-up before that): the two runs move together to 0.05 deg of 25.
+    during = on.time > 0.005
+    moved = on.traces["angle_measured"][during] - off.traces["angle_measured"][during]
+    assert np.ptp(moved) < 0.1
 
 
 @pytest.mark.parametrize(("axis", "index"), [("stiff", 1), ("soft", 0), ("auto", 1)])
@@ -270,6 +272,7 @@ def test_park_turns_the_orbit_onto_a_principal_axis_of_the_stiffness(axis, index
     sc = short_scenario(
         **{
             "rate.start_s": 0.04,
+            "metrics.angle_window": [0.035, 0.05],  # the turn must be over before it
             "observer.startup_fit_s": 0.02,
             "controller.park": {"enabled": True, "axis": axis, "duration_s": 0.01, "fade_s": 0.003},
         }

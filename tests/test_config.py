@@ -33,6 +33,9 @@ EXPECT = {
     "park_without_fit": "controller.park",
     "carousel_fade_too_long": "fade_s",
     "carousel_after_park": "controller.carousel.until_s",
+    "park_into_window": "controller.park",
+    "carousel_sampled": "controller.carousel",
+    "carousel_nan": "controller.carousel.rate_dps",
 }
 
 

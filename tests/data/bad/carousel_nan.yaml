@@ -1,0 +1,2 @@
+controller:
+  carousel: {rate_dps: .nan, until_s: 0.2}
