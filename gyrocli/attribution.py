@@ -136,7 +136,6 @@ class Attribution:
         self.prev: np.ndarray | None = None  # the last sample of the previous chunk
         self.prev_wc = np.zeros(1)  # and the carousel's rate then
         self.half_turns: int | None = None  # eq. 11 has period pi: the readout's offset
-        self.truth_tail = np.zeros(0)
         self.stats = _Cross(1 + len(TERMS), *window)
 
     def _forces(self, tr: np.ndarray, wc: np.ndarray, true: dict) -> tuple[dict, tuple]:
@@ -156,8 +155,7 @@ class Attribution:
             mh = 1.0 / th[7]
             law = tuple(mh * f for f in _feedback(th[1:4], th[4:7], 1.0, w0sq, xh, yh, vxh, vyh))
         zero = (0.0, 0.0, 0.0)
-        mh = m if self.use_true else 1.0 / th[7]
-        carousel = (2.0 * mh * wc * vyh, -2.0 * mh * wc * vxh)
+        carousel = self._carousel(tr, wc, m)
         return {
             "parameters": (law[0] - on_estimate[0], law[1] - on_estimate[1]),
             "position_estimate": _feedback(k, zero, m, w0sq, xh - x, yh - y, 0.0, 0.0),
@@ -165,6 +163,12 @@ class Attribution:
             "excitation": (tr[16] - law[0] - carousel[0], tr[17] - law[1] - carousel[1]),
             "carousel": carousel,
         }, law
+
+    def _carousel(self, tr: np.ndarray, wc: np.ndarray, m: float) -> tuple:
+        """The carousel's force at rate ``wc`` on the samples of ``tr``: 2 mh wc J v-hat, mh
+        the controller's mass (docs/kernel.md)."""
+        mh = m if self.use_true else 1.0 / tr[15]
+        return 2.0 * mh * wc * tr[7], -2.0 * mh * wc * tr[6]
 
     def _midpoints(self, ext: np.ndarray) -> np.ndarray:
         """The rows of ``ext`` half-way between its columns: states turned by w0 dt / 2 as a
@@ -178,11 +182,23 @@ class Attribution:
             mid[v] = 0.5 * (a[v] * c - a[p] * s * self.w0 + b[v] * c + b[p] * s * self.w0)
         return mid
 
-    def add(self, k0: int, tr: np.ndarray, truth: np.ndarray, measured: np.ndarray, true: dict,
-            wc: np.ndarray, commanded: np.ndarray | None) -> np.ndarray:
-        """One chunk: its full-rate trace rows (one signal per row), the true angle and the
-        measured angle at each sample (rad), the true parameters meanwhile, the carousel's
-        rate at each sample (rad/s) and the turn it was commanded so far (rad, or None: 0).
+    def add(
+        self,
+        k0: int,
+        tr: np.ndarray,
+        truth: np.ndarray,
+        start: int,
+        earlier: np.ndarray,
+        measured: np.ndarray,
+        true: dict,
+        wc: np.ndarray,
+        commanded: np.ndarray | None,
+    ) -> np.ndarray:
+        """One chunk: its full-rate trace rows (one signal per row), the true angle at each
+        sample (rad), the truth ``delay`` samples earlier for samples ``start`` on (the run's
+        lag line, ``simulate.LagLine``), the measured angle (rad), the true parameters
+        meanwhile, the carousel's rate at each sample (rad/s) and the turn it was commanded so
+        far (rad, or None: 0).
 
         Returns the total and each term (rad) at each sample of the chunk, as functions of
         the measurement's time: row 0 is the measured angle at k minus the truth at
@@ -198,8 +214,8 @@ class Attribution:
         # Within a sample the kernel holds the carousel's rate of the sample's start: the
         # carousel's force at the sample's end is the end's state with the start's rate.
         forces_mid, law_mid = self._forces(mid, ext_wc[:-1], true)
-        car_end = self._forces(ext[:, 1:], ext_wc[:-1], true)[0]["carousel"]
         m = true["m"]
+        car_end = self._carousel(ext[:, 1:], ext_wc[:-1], m)
         series = {}
         for j, name in enumerate(PARTS):
             fx, fy = forces[name]
@@ -220,14 +236,9 @@ class Attribution:
                 for z, f in ((ext[:, :-1], left), (mid, centre), (ext[:, 1:], right))
             ]
             steps = (rates[0] + 4.0 * rates[1] + rates[2]) * (self.dt / 6.0)
-            turned = np.empty(n)  # at the start of each sample, as the trace
-            if self.prev is None:
-                turned[0] = self.carry[j]
-                np.cumsum(steps, out=turned[1:])
-                turned[1:] += self.carry[j]
-            else:
-                np.cumsum(steps, out=turned)
-                turned += self.carry[j]
+            if self.prev is None:  # the run's first sample: nothing turned before it
+                steps = np.r_[0.0, steps]
+            turned = self.carry[j] + np.cumsum(steps)  # at the start of each sample, as the trace
             self.carry[j] = turned[-1]
             if name == "carousel" and commanded is not None:
                 turned = turned + commanded[:n]  # the measured angle takes the command out
@@ -244,15 +255,10 @@ class Attribution:
         series["readout"] = readout - self.half_turns * math.pi
         series["filter"] = self.filters["truth"](truth)
 
-        # Sample k against the truth at k - delay; the run's first `delay` samples have none.
-        tail = self.truth_tail.size
-        start = max(0, self.delay - tail)
-        full = np.concatenate([self.truth_tail, truth])
-        lagged = full[np.arange(start, n) + tail - self.delay]
-        self.truth_tail = full[full.size - self.delay :] if self.delay else full[:0]
-        total = measured[start:] - lagged
+        # Sample k against the truth at k - delay (``earlier``, from sample ``start`` on).
+        total = measured[start:] - earlier
         series = {name: v[start:] for name, v in series.items()}
-        series["filter"] = series["filter"] - lagged
+        series["filter"] = series["filter"] - earlier
         series["rest"] = total - sum(series.values())
         rows = np.full((1 + len(TERMS), n), np.nan)
         rows[:, start:] = np.stack([total] + [series[name] for name in TERMS])

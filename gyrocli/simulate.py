@@ -293,7 +293,7 @@ def run(
     truth_angle = 0.0  # integral of the true rate (rad)
     carousel_angle = 0.0  # what the virtual carousel turned the orbit by (rad)
     rate_angle = 0.0  # integral of the estimated rate (rad)
-    truth_tail = np.zeros(0)  # last `delay` samples of the true angle, for the lag shift
+    lag_line = LagLine(delay)  # the true angle `delay` samples back, for the lag shift
     kernel_seconds = 0.0
     fit_rms, fit_taken = None, None
     park_turn = None  # the turn the park commanded (rad), if it ran
@@ -335,58 +335,36 @@ def run(
         # turns by somewhat more or less while they converge: the angle keeps that as a
         # constant offset, and its zero is in effect set when the carousel stops.
         commanded = None
-        if turning.any():
-            commanded = np.empty(done)
-            commanded[0] = carousel_angle
-            np.cumsum(turning[: done - 1] * dt, out=commanded[1:])
-            commanded[1:] += carousel_angle
-        carousel_angle += float(turning[:done].sum() * dt)
-        if carousel_angle:
-            if commanded is None:
-                commanded = np.full(done, carousel_angle)
+        if carousel_angle or turning.any():
+            commanded, carousel_angle = running_integral(carousel_angle, turning[:done] * dt)
             phi = phi + commanded
         measured = -lpf(phi)
         # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
         om = exo[:, 0]
         inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) * (dt / sub / 6.0)
         per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
-        truth = np.empty(done)
-        truth[0] = truth_angle
-        np.cumsum(per_sample[:-1], out=truth[1:])
-        truth[1:] += truth_angle
-        truth_angle = truth[-1] + per_sample[-1]
+        truth, truth_angle = running_integral(truth_angle, per_sample[:done])
         if keep_phi:
             phi_all.append(phi)
             truth_all.append(truth)
         omega_true = om[: 2 * done * sub : 2 * sub]
         omega_hat = tr[8]
-        rate_int = np.empty(done)
-        rate_int[0] = rate_angle
-        np.cumsum(omega_hat[:-1] * dt, out=rate_int[1:])
-        rate_int[1:] += rate_angle
-        rate_angle = rate_int[-1] + omega_hat[-1] * dt
+        rate_int, rate_angle = running_integral(rate_angle, omega_hat * dt)
 
         # Lag compensation: the measured angle at sample k is scored against the truth at
         # k - delay (the filter's group delay), so that error belongs to sample k - delay.
         err = np.degrees(measured - truth)
-        if delay:
-            shifted = np.concatenate([truth_tail, truth])
-            first = max(0, delay - truth_tail.size)
-            if done > first:  # a run may stop (diverge) before the first lag has passed
-                lo = first + truth_tail.size - delay
-                lagged = np.degrees(measured[first:] - shifted[lo : lo + done - first])
-                for stats in acc.lagged():
-                    stats.add(k0 + first - delay, lagged)
-            truth_tail = shifted[-delay:]
-        else:
+        first, earlier = lag_line(truth)
+        if done > first:  # a run may stop (diverge) before the first lag has passed
+            lagged = np.degrees(measured[first:] - earlier)
             for stats in acc.lagged():
-                stats.add(k0, err)
+                stats.add(k0 + first - delay, lagged)
         acc.angle_unc.add(k0, err)
         if allan is not None:
             allan.add(k0, measured - truth, omega_hat - omega_true)
         split_rows = None
         if split is not None:
-            split_rows = split.add(k0, tr, truth, measured, true_phys, turning, commanded)
+            split_rows = split.add(k0, tr, truth, first, earlier, measured, true_phys, turning, commanded)
         acc.rate_int.add(k0, np.degrees(rate_int - truth))
         w = acc.omega.slice(k0, done)
         acc.omega.add(k0 + w.start, np.degrees(omega_hat[w] - omega_true[w]))
@@ -530,6 +508,42 @@ def _allan_summary(curves: dict) -> dict:
 
 # After the start-up fit the fading clocks read this long ago: exp(-1e9 s / tau) is 0.
 FADED_S = 1.0e9
+
+
+def running_integral(carry: float, increments: np.ndarray) -> tuple[np.ndarray, float]:
+    """A running sum at the start of each sample, and the carry for the next chunk.
+
+    ``increments[k]`` is what sample k adds over its length; the value at its start is
+    ``carry`` plus the increments before it.
+    """
+    out = np.empty(increments.size)
+    out[0] = carry
+    np.cumsum(increments[:-1], out=out[1:])
+    out[1:] += carry
+    return out, float(out[-1] + increments[-1])
+
+
+class LagLine:
+    """The true angle ``delay`` samples back, across chunks (the lag compensation).
+
+    Called with a chunk's true angles, it returns ``first``, the first sample of the chunk
+    that has a truth ``delay`` samples earlier (0 once the run is ``delay`` samples old), and
+    those earlier truths for samples ``first`` on.
+    """
+
+    def __init__(self, delay: int) -> None:
+        self.delay = delay
+        self.tail = np.zeros(0)
+
+    def __call__(self, truth: np.ndarray) -> tuple[int, np.ndarray]:
+        if not self.delay:
+            return 0, truth
+        full = np.concatenate([self.tail, truth])
+        first = max(0, self.delay - self.tail.size)
+        lo = first + self.tail.size - self.delay
+        earlier = full[lo : lo + max(truth.size - first, 0)]
+        self.tail = full[-self.delay :]
+        return first, earlier
 
 
 def carousel_rates(p: np.ndarray, t: np.ndarray) -> np.ndarray:
