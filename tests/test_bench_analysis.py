@@ -70,8 +70,13 @@ def test_scale_factor_asymmetry_of_sign_slopes():
 
 
 def test_scale_factor_single_rate_per_sign_uses_output_over_input():
-    sf = bench.scale_factor([-100.0, 0.0, 100.0, 300.0], [-100.02 + 0.5, 0.5, 100.01 + 0.5, 300.03 + 0.5])
-    assert sf.asymmetry_ppm is not None
+    rates = np.array([-100.0, 0.0, 100.0, 300.0])
+    out = np.where(rates > 0, 1.0 + 20e-6, 1.0 - 10e-6) * rates + 0.5
+    k_all, b_all = np.polyfit(rates, out, 1)
+    k_neg = (out[0] - b_all) / rates[0]  # the single negative rate, after the fitted bias
+    k_pos = np.polyfit(rates[2:], out[2:], 1)[0]
+    sf = bench.scale_factor(rates, out)
+    assert sf.asymmetry_ppm == pytest.approx((k_pos - k_neg) / k_all * 1e6, rel=1e-6)
     assert sf.errors_ppm[1] is None  # the zero-rate run has no output/input
 
 
@@ -128,7 +133,7 @@ def test_drift_harmonics_recovers_terms_from_both_signs():
     json.dumps(fit.to_dict())
 
 
-def test_drift_harmonics_noise_free_zero_drift_is_zero():
+def test_drift_harmonics_noise_free_recovery_is_limited_by_the_trapezoid_only():
     rng = np.random.default_rng(3)
     zero = dict.fromkeys(TRUE_DRIFT, 0.0)
     runs = [_drift_run(r, 0.0, 0.05, 0.0, rng, truth=zero) for r in (2.0, -7.0)]
@@ -136,6 +141,12 @@ def test_drift_harmonics_noise_free_zero_drift_is_zero():
     for name in TRUE_DRIFT:
         assert abs(getattr(fit, name)) < 1e-6, name
     assert abs(fit.k_ppm) < 1e-6
+    # Sampled at 10 Hz with the pattern at 8 deg/s, the trapezoid's relative error on the 2th
+    # integrals is (2 w dt)^2 / 12 ~ 1e-4; a rectangle rule would be off by w dt ~ 1e-2.
+    coarse = [_drift_run(r, 50e-6, 0.0, 0.0, rng, fs=10.0) for r in (10.0, -10.0)]
+    fit = bench.drift_harmonics(coarse)
+    for name, truth in TRUE_DRIFT.items():
+        assert getattr(fit, name) == pytest.approx(truth, abs=0.01), name
 
 
 def test_drift_harmonics_single_constant_rate_run_drops_scale_factor_term():
