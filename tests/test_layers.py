@@ -1,6 +1,6 @@
 """The package's layers: imports point one way, down, and no module imports itself round.
 
-Layers, lowest first: scenario, kernel, analysis, pipeline, storage, batch, report, cli. A
+Layers, lowest first: scenario, kernel, analysis, pipeline, storage, batch, bench, report, cli. A
 module may import its own layer (no cycle) or one below it, never one above.
 """
 
@@ -10,7 +10,7 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "gyrocli"
-LAYERS = ("scenario", "kernel", "analysis", "pipeline", "storage", "batch", "report", "cli")
+LAYERS = ("scenario", "kernel", "analysis", "pipeline", "storage", "batch", "bench", "report", "cli")
 
 
 def module_name(path: Path) -> str:

@@ -9,6 +9,8 @@ single run) and a flat mapping of metric values:
   ``success_rate``;
 - a metrics JSON: the output of ``gyro run --json``, or a baseline
   ``{"metrics": {...}, "rtol": ..., "atol": ...}`` as in ``tests/baselines/``;
+- a datasheet of ``gyro characterize`` (its folder or its ``datasheet.json``): its rows'
+  values by key (``scale_factor_error_ppm``, ``bandwidth_hz``, ...);
 - a sweep folder counts only when finished (its completeness mark matches ``sweep.json``
   and its summary files): an unfinished one is an error, never stale numbers.
 
@@ -37,6 +39,7 @@ from ..analysis.metrics import flatten
 from ..scenario import ScenarioError
 
 TIMING = ("wall_seconds", "kernel_seconds")
+DATASHEET_JSON, DATASHEET_KIND = "datasheet.json", "gyrocli-datasheet"  # as gyrocli.bench.datasheet writes
 NOT_METRICS = ("output",)
 DEFAULT_RTOL, DEFAULT_ATOL = 1e-6, 0.0
 SWEEP_STATS = ("median", "mean", "std", "p5", "p95")
@@ -51,7 +54,7 @@ class Side:
     path : Path
         Where it was read from.
     kind : str
-        ``"run"``, ``"sweep"`` or ``"metrics"``.
+        ``"run"``, ``"sweep"``, ``"metrics"`` or ``"datasheet"``.
     points : list of (dict, dict)
         Per point its grid values and its flat metric values.
     rtol, atol : float or None
@@ -200,7 +203,9 @@ def load_side(path: str | Path, stat: str = "median") -> Side:
     if stat not in SWEEP_STATS:
         raise ScenarioError(f"--stat: {stat!r} is not one of {', '.join(SWEEP_STATS)}")
     path = Path(path)
-    if path.is_dir():
+    if path.is_dir() and (path / DATASHEET_JSON).is_file():
+        path = path / DATASHEET_JSON
+    elif path.is_dir():
         if not (path / MANIFEST).is_file():
             raise ScenarioError(f"{path}: not a sweep folder (no {MANIFEST})")
         check_complete(path)
@@ -217,6 +222,8 @@ def load_side(path: str | Path, stat: str = "median") -> Side:
         raise ScenarioError(f"{path}: neither a run file nor JSON ({exc})") from None
     if not isinstance(data, dict):
         raise ScenarioError(f"{path}: a metrics JSON must be an object")
+    if data.get("kind") == DATASHEET_KIND:
+        return _metrics_side(path, "datasheet", data.get("metrics"))
     if "points" in data:
         return _sweep_side(path, data["points"], stat)
     if isinstance(data.get("summary"), dict) and "points" in data["summary"]:

@@ -21,6 +21,7 @@ except ImportError:  # pragma: no cover - depends on the installed typer
     from click import exceptions as click_errors
 
 from .. import __version__
+from . import characterize as cli_characterize
 from . import init as cli_init
 from . import report as cli_report
 from . import run as cli_run
@@ -86,6 +87,7 @@ cli_init.register(app)
 cli_run.register(app)
 cli_sweep.register(app)
 cli_report.register(app)
+cli_characterize.register(app)
 examples_last(app)
 
 

@@ -35,6 +35,10 @@ SIZES: dict[str, tuple[float, float]] = {
     "sweep_success": (10.0, 6.5),
     "sweep_metric": (15.0, 11.0),
     "sweep_draw": (15.0, 11.0),
+    "ds_scale_factor": (10.0, 5.5),
+    "ds_drift": (10.0, 5.5),
+    "ds_bode": (10.0, 8.0),
+    "ds_allan": (10.0, 6.5),
 }
 
 
@@ -59,6 +63,10 @@ MARGINS: dict[str, dict[str, float]] = {
     "sweep_success": _margins(0.08, 0.98, 0.1, 0.92),
     "sweep_metric": _margins(0.06, 0.99, 0.07, 0.9, 0.22, 0.32),
     "sweep_draw": _margins(0.06, 0.99, 0.07, 0.9, 0.22, 0.32),
+    "ds_scale_factor": _margins(0.1, 0.97, 0.11, 0.9),
+    "ds_drift": _margins(0.1, 0.97, 0.11, 0.9),
+    "ds_bode": _margins(0.1, 0.97, 0.08, 0.93, 0.2, 0.12),
+    "ds_allan": _margins(0.1, 0.97, 0.1, 0.92),
 }
 MARGINS["fig11_event_parameters"] = MARGINS["fig07_parameters"]
 MARGINS["fig12_event_angle"] = MARGINS["fig10_angle"]
