@@ -27,7 +27,7 @@ rate_limit:              # largest constant rate the loop holds
 transfer:                # gain and phase of the output angle against the table angle
   enabled: true
   frequencies_hz: [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 150.0, 180.0, 200.0, 220.0, 250.0, 300.0, 400.0, 500.0]
-  angle_amplitude_deg: 5.0
+  angle_amplitude_deg: 30.0
   max_rate_dps: 2000.0   # the rate amplitude is capped here
   cycles: 20.0           # periods in the scored window, at least
   min_window_s: 0.2      # s

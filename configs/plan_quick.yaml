@@ -22,7 +22,7 @@ rate_limit:
   error_bound_deg: 10.0  # held: ok, and the angle error's largest excursion within this
 transfer:
   frequencies_hz: [5.0, 20.0, 50.0, 100.0, 150.0, 200.0, 250.0, 300.0, 500.0]
-  angle_amplitude_deg: 5.0
+  angle_amplitude_deg: 30.0
   max_rate_dps: 2000.0
   cycles: 10.0
   min_window_s: 0.2

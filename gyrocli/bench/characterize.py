@@ -42,6 +42,7 @@ class Characterization:
     scenario_yaml: str
     plan: Plan
     startup_s: float
+    scenario: dict
     results: dict[str, dict] = field(default_factory=dict)
     diverged: list[str] = field(default_factory=list)  # outside the rate-limit bisection
     errors: list[str] = field(default_factory=list)
@@ -105,7 +106,9 @@ def characterize(
     raw, t0 = base_scenario(Path(scenario_path), plan, overrides)
     fs = float(raw["simulation"]["sample_rate"])
     runs = S.probes(plan, t0, fs)
-    ch = Characterization(str(raw.get("name", "scenario")), yaml.safe_dump(raw, sort_keys=False), plan, t0)
+    ch = Characterization(
+        str(raw.get("name", "scenario")), yaml.safe_dump(raw, sort_keys=False), plan, t0, raw
+    )
     if runs:
         sweep_file = _write_inputs(out, raw, plan, runs)
         sweep = load_sweep(sweep_file, allow_large=allow_large)
@@ -134,13 +137,13 @@ def _read_series(ch: Characterization, records: list[S.Record]) -> None:
     if group["scale_factor"]:
         ch.results["scale_factor"] = S.scale_factor_result(group["scale_factor"])
     if group["drift"]:
-        ch.results["drift"] = S.drift_result(group["drift"])
+        ch.results["drift"] = S.drift_result(group["drift"], ch.scenario["plant"])
     if group["transfer"]:
         ch.results["transfer"] = S.transfer_result(group["transfer"])
     if group["noise"]:
         (zero,) = group["noise"]
         if ch.plan.noise.enabled:
-            ch.results["noise"] = S.noise_result(zero)
+            ch.results["noise"] = S.noise_result(zero, float(ch.scenario["angle"]["cutoff_hz"]))
         if ch.plan.turn_on.enabled:
             ch.results["turn_on"] = S.turn_on_result(zero, ch.plan)
 

@@ -127,6 +127,10 @@ SPECS = (
      "deg/h", 1),
     ("Drift rate", "drift_4theta_phase_deg", "Angle-dependent drift, 4 theta axis", "drift", "th4_deg",
      "deg", 1),
+    ("Drift rate", "drift_2theta_damping_dph", "2 theta drift of the damping anisotropy, uncompensated",
+     "drift", "uncompensated_damping.a2_dph", "deg/h", 1),
+    ("Drift rate", "drift_2theta_damping_phase_deg", "2 theta axis of the damping anisotropy", "drift",
+     "uncompensated_damping.th2_deg", "deg", 1),
     ("Drift rate", "bias_zero_rate_dph", "Bias at zero rate", "noise", "bias_dph", "deg/h", 1),
     ("Random drift", "angle_random_walk_dpsh", "Angle random walk (ARW)", "noise", "angle_random_walk_dpsh",
      "deg/sqrt(h)", 1),
@@ -147,7 +151,7 @@ SPECS = (
 def _value(result: dict, field: str) -> Any:
     if field in ("+", "-"):
         return result["per_sign"][field]["held_dps"]
-    return result.get(field)
+    return _get(result, *field.split("."))
 
 
 def rows(ch: Characterization) -> list[Row]:

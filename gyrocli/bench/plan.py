@@ -74,7 +74,9 @@ class TransferTest(_Series):
         [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0, 150.0, 180.0, 200.0, 220.0, 250.0, 300.0, 400.0, 500.0],
         description="frequencies of the sinusoidal input rate (Hz)",
     )
-    angle_amplitude_deg: Positive = Field(5.0, description="amplitude of the table angle (deg)")
+    angle_amplitude_deg: Positive = Field(
+        30.0, description="amplitude of the table angle (deg), large for a clear phase at low frequency"
+    )
     max_rate_dps: Positive = Field(
         2000.0, description="the rate amplitude is capped here (the angle amplitude falls above it) (deg/s)"
     )

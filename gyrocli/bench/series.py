@@ -196,8 +196,24 @@ def scale_factor_result(records: list[Record]) -> dict:
     return fit | {"rates_dps": table, "output_rates_dps": output, "failed": failures(records)}
 
 
-def drift_result(records: list[Record]) -> dict:
-    """Bias and the pattern-angle harmonics of the drift from the slow constant-rate runs."""
+def damping_drift(plant: dict) -> dict:
+    """The 2 theta drift the plant's damping anisotropy gives uncompensated, by the averaged
+    equations: 1/2 (1/tau_1 - 1/tau_2) sin 2 (theta - theta_tau), tau = 2 m / d along the
+    principal axes of the damping matrix, theta_tau the axis of tau_1 (the less damped)."""
+    d = np.array([[plant["dxx"], plant["dxy"]], [plant["dxy"], plant["dyy"]]]) / plant["m"]
+    values, vectors = np.linalg.eigh(d)  # ascending: values[0] is the less damped axis
+    axis = math.degrees(math.atan2(vectors[1, 0], vectors[0, 0])) % 180.0
+    amplitude = 0.5 * (values[1] - values[0]) / 2.0  # 1/2 (1/tau_1 - 1/tau_2), 1/tau = d/(2m)
+    # sin 2(th - axis) = cos 2(th - axis - 45 deg): the fit's phase convention
+    return {
+        "a2_dph": math.degrees(amplitude) * SECONDS_PER_HOUR,
+        "th2_deg": (axis + 45.0 + 90.0) % 180.0 - 90.0,
+    }
+
+
+def drift_result(records: list[Record], plant: dict | None = None) -> dict:
+    """Bias and the pattern-angle harmonics of the drift from the slow constant-rate runs;
+    beside them, what the plant's damping anisotropy would give uncompensated."""
     ok = [r for r in records if r.ok]
     if not ok:
         return {"failed": failures(records)}
@@ -217,6 +233,7 @@ def drift_result(records: list[Record]) -> dict:
         "curve_dph": A.drift_curve(fit, grid).tolist(),
         "points": points,
         "rates_dps": [r.probe.value for r in ok],
+        "uncompensated_damping": damping_drift(plant) if plant else None,
         "failed": failures(records),
     }
 
@@ -266,8 +283,12 @@ def transfer_result(records: list[Record]) -> dict:
     }
 
 
-def noise_result(record: Record) -> dict:
-    """Angle random walk, bias instability and the zero-rate bias from the long zero-rate run."""
+def noise_result(record: Record, filter_hz: float) -> dict:
+    """Angle random walk, bias instability and the zero-rate bias from the long zero-rate run.
+
+    Taus shorter than two periods of the output filter's cutoff (``filter_hz``) are left out
+    of the noise terms: there the Allan deviation shows the filter (a rising slope that is no
+    rate random walk), not the gyroscope."""
     if not record.ok:
         return {"failed": failures([record])}
     tr = record.window_traces()
@@ -276,7 +297,13 @@ def noise_result(record: Record) -> dict:
     out = {"bias_dph": bias * SECONDS_PER_HOUR, "record_s": record.probe.window[1] - record.probe.window[0]}
     if "angle" in curves:
         tau, adev = np.asarray(curves["angle"]["tau_s"]), np.asarray(curves["angle"]["adev"])
-        out |= {"tau_s": tau.tolist(), "adev_dps": adev.tolist()} | A.allan_noise(tau, adev).to_dict()
+        gyro = tau >= 2.0 / filter_hz
+        out |= {"tau_s": tau.tolist(), "adev_dps": adev.tolist(), "min_tau_s": 2.0 / filter_hz}
+        if gyro.sum() >= 3:
+            out |= {
+                f"fit_{k}" if k in ("tau_s", "slopes") else k: v
+                for k, v in A.allan_noise(tau[gyro], adev[gyro]).to_dict().items()
+            }
     return out | {"failed": []}
 
 

@@ -8,7 +8,7 @@ Monte Carlo (see :mod:`gyrocli.batch.sweep`). Exit status: 0 every run ok; 3 a r
 with ``--resume``).
 
 ``gyro compare A B [--rtol R] [--atol A] [--metrics m1,m2] [--stat median] [--json]``
-compares run files, sweep folders or metrics JSON files (see :mod:`gyrocli.batch.compare`);
+compares run files, sweep folders, metrics JSON files or datasheets (see :mod:`gyrocli.batch.compare`);
 exit 0 when every compared metric is within tolerance, 1 when one is not (or is on one
 side only), 2 for bad input or nothing to compare.
 """
@@ -269,8 +269,8 @@ def _fmt(value) -> str:
 
 
 def compare(
-    a: Annotated[str, typer.Argument(help="Run file, sweep folder or metrics JSON.", metavar="A")],
-    b: Annotated[str, typer.Argument(help="Run file, sweep folder or metrics JSON.", metavar="B")],
+    a: Annotated[str, typer.Argument(help="Run file, sweep folder, metrics JSON or datasheet.", metavar="A")],
+    b: Annotated[str, typer.Argument(help="Run file, sweep folder, metrics JSON or datasheet.", metavar="B")],
     rtol: Annotated[
         float | None,
         typer.Option("--rtol", min=0, help="Relative tolerance (default: a baseline's own, else 1e-6)."),

@@ -95,6 +95,10 @@ def allan_figure(n: dict):
     ax = grid(fig, "ds_allan")
     tau, adev = np.asarray(n["tau_s"]), np.asarray(n["adev_dps"]) * 3600.0
     ax.loglog(tau, adev, "o-", color=TRUE_COLOR, ms=3, label="overlapping Allan deviation of the output")
+    if n.get("min_tau_s"):
+        ax.axvspan(
+            tau[0], n["min_tau_s"], color="0.9", label="the output filter's taus (left out of the fits)"
+        )
     arw = n.get("angle_random_walk_dpsh")
     if arw:
         ax.loglog(
@@ -125,7 +129,8 @@ CAPTIONS = {
     "least-squares fit of the bias and the 2 theta and 4 theta harmonics (line).",
     "ds_bode": "Gain and phase of the output angle against the table angle, sinusoidal rates.",
     "ds_allan": "Overlapping Allan deviation of the output at zero rate, with the angle random walk "
-    "(slope -1/2) and the bias instability (flat floor, 0.664 B) marked.",
+    "(slope -1/2) and the bias instability (flat floor, 0.664 B) marked; the taus shorter than two periods "
+    "of the output filter's cutoff (shaded) show the filter, not the gyroscope, and are left out.",
 }
 
 
