@@ -296,3 +296,25 @@ def test_bisection_brackets_a_known_limit():
     assert b.lost / b.held < 1.02  # (1e4)^(1/3^6): 1.3 % after six rounds of two probes
     above = RL.Bracket({r: True for r in (10.0, 1.0e5)})
     assert above.lost is None and above.candidates(test, False) == []
+
+
+def test_a_dask_scheduler_gives_the_same_datasheet(tiny_sheet, tiny_plan, tmp_path):
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        out = tmp_path / "dask"
+        res = gyro(
+            "characterize",
+            CONFIGS / "paper.yaml",
+            "--plan",
+            tiny_plan,
+            "-o",
+            out,
+            "--scheduler",
+            cluster.scheduler_address,
+        )
+    assert res.exit_code == 0, res.output
+    dask = json.loads((out / "datasheet.json").read_text())
+    local = json.loads((tiny_sheet / "datasheet.json").read_text())
+    assert dask["metrics"] == local["metrics"]  # bit for bit: each run's noise is its own seed's
+    assert dask["executor"] == f"dask:{cluster.scheduler_address}" and dask["runs"] == local["runs"]

@@ -46,6 +46,8 @@ class Characterization:
     results: dict[str, dict] = field(default_factory=dict)
     diverged: list[str] = field(default_factory=list)  # outside the rate-limit bisection
     errors: list[str] = field(default_factory=list)
+    executor: str = ""  # where the runs ran ("processes", "dask:ADDRESS", ...)
+    runs: int = 0  # runs done or resumed, the bisection's included
 
 
 def startup_period(plan: Plan, scenario) -> float:
@@ -116,13 +118,14 @@ def characterize(
             sweep, out / "series", workers, scheduler, resume, _tick(on_progress, "test series")
         )
         records = _records(result, sweep, out / "series", runs)
+        ch.executor, ch.runs = result.summary["executor"], len(result.runs)
         _read_series(ch, records)
     else:
         make_folder(out)
         write_text(out / "scenario.yaml", ch.scenario_yaml)
     if plan.rate_limit.enabled:
         ch.results["rate_limit"] = _rate_limit(
-            raw, plan, t0, out, (workers, scheduler, resume, allow_large), on_progress
+            ch, raw, plan, t0, out, (workers, scheduler, resume, allow_large), on_progress
         )
     return ch
 
@@ -154,7 +157,7 @@ def _tick(on_progress: Progress | None, stage: str):
     return lambda rec, done, total: on_progress(stage, done, total)
 
 
-def _rate_limit(raw, plan: Plan, t0, out: Path, how: tuple, on_progress: Progress | None) -> dict:
+def _rate_limit(ch, raw, plan: Plan, t0, out: Path, how: tuple, on_progress: Progress | None) -> dict:
     """The bisection, a sweep per round in ``DIR/rate_limit/round-K``."""
     workers, scheduler, resume, allow_large = how
     test = plan.rate_limit
@@ -185,6 +188,7 @@ def _rate_limit(raw, plan: Plan, t0, out: Path, how: tuple, on_progress: Progres
         sweep = load_sweep(sweep_file, allow_large=allow_large)
         tick = _tick(on_progress, f"rate limit, round {k + 1}")
         result = run_sweep(sweep, folder / f"round-{k + 1}", workers, scheduler, resume, tick)
+        ch.executor, ch.runs = result.summary["executor"], ch.runs + len(result.runs)
         for rec in result.runs:
             name = sweep.runs[rec["run"]].overrides["case"]
             sign, rate = name[0], float(name[1:])

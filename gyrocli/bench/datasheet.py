@@ -192,6 +192,8 @@ def document(ch: Characterization, figures: list[str] | None = None) -> dict:
         "diverged": ch.diverged,
         "errors": ch.errors,
         "figures": figures or [],
+        "executor": ch.executor,
+        "runs": ch.runs,
         "scenario_yaml": ch.scenario_yaml,
         "provenance": provenance(),
     }
