@@ -78,6 +78,8 @@ def _conditions(series: str, p: Plan, result: dict, key: str) -> str:
         )
     if series == "scale_factor":
         return f"constant rates {_rates(p.scale_factor.rates_dps)}, >= {p.scale_factor.turns:g} turn each"
+    if key.startswith("drift_2theta_damping"):
+        return "averaged equations on the true damping: 1/2 (1/tau_1 - 1/tau_2) sin 2(theta - theta_tau)"
     if series == "drift":
         return (
             f"constant rates {_rates(p.drift.rates_dps)}, {p.drift.turns:g} turns each (every pattern angle)"
