@@ -7,6 +7,8 @@ noise, state) and returns the trace and the final state, to be compared to round
 ``averaged_rates`` gives the slow variables' derivatives (E2, Q, R, S, the loops' integrators and
 the mode-tuning estimates) averaged over one carrier cycle with the slow variables held: the
 first-order averaged equations of the whole-angle literature, without hand algebra.
+``rk4_gain_error`` and ``ripple_gain_error`` are the scale-factor errors derived by hand (second
+order: they vanish in the first-order averaged equations) that the perfect-plant tests assert.
 """
 
 from __future__ import annotations
@@ -162,3 +164,35 @@ def averaged_angle(p: dict, slow0: np.ndarray, omega: float, t_end: float, dt: f
         y = y + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         angles.append(0.5 * np.arctan2(y[3], y[2]))
     return np.unwrap(np.array(angles), period=np.pi)
+
+
+def rk4_gain_error(w: float, h: float) -> float:
+    """Classical RK4's own scale-factor error on a turning isotropic resonator: -(w h)^4 / 24.
+
+    RK4 advances a mode e^(i lam t) by the phase lam h (1 - (lam h)^4 / 120) per step; the
+    pattern turns at minus half the difference of the two circular modes' frequencies, lam = w +- Omega,
+    so the difference gets d/d lam of lam^5 h^4 / 120 = (w h)^4 / 24 of 2 Omega.
+    """
+    return -((w * h) ** 4) / 24.0
+
+
+def ripple_gain_error(kq: float, kqi: float, w: float, eps: float, d_net: float) -> float:
+    """The scale-factor error of a quadrature loop that reads the case-frame Q at every instant.
+
+    Derived by second-order averaging (docs/methods.md, "Gain on a perfect plant"). With
+    C = R + i S = (a^2 - q^2) e^(2 i th) and z = x + i y, C' = 2 z' F / w^2 exactly, so
+    th' = [q cos(psi) F_a - a sin(psi) F_n] / (w (a^2 - q^2)) for the forces F_a, F_n along the
+    antinode and the node. The quadrature force F_n = -w h a cos(psi), h = kq Q / E0 + kqi int Q / E0,
+    adds th' = <h sin 2 psi> / 2: only the part of h in sin 2 psi turns the pattern. The
+    Coriolis force makes the case-frame Q ripple: Q' = -2 Omega (r^2)' / w, so Q holds
+    -Omega a^2 cos(2 psi) / w (pure cos 2 psi, harmless by itself); then
+      - the integral turns it into -eps Omega sin(2 psi) / (2 w^2): th' = -eps kqi Omega / (8 w^2);
+      - the quadrature force's own ripple (Q' = -a^2 h (1 + cos 2 psi), h's mean balancing its
+        ripple) and the net decay of Q by damping and amplitude control (Q' = -d_net Q) give Q a
+        sin 2 psi part, which kq reads: th' = (eps^2 kq^2 / 16 + eps kq d_net / 8) Omega / w^2.
+    ``eps`` = a^2 / E0 (1 for whole_angle; 1 - d / g_E for the weighted energy control);
+    ``d_net``: d / 2 for whole_angle on an isotropic damping d (the amplitude force along the
+    antinode gives back half of the damping's -d Q), 0 for the weighted energy control (it
+    cancels the damping). Returns gain - 1, the gain being the pattern's rate over -Omega.
+    """
+    return (eps * kqi / 8.0 - eps**2 * kq**2 / 16.0 - eps * kq * d_net / 8.0) / w**2

@@ -78,11 +78,6 @@ def pattern_angle(trace, w=W) -> np.ndarray:
     return np.unwrap(0.5 * np.arctan2(s, r), period=np.pi)
 
 
-def mean_rate(theta: np.ndarray, dt: float) -> float:
-    t = np.arange(theta.size) * dt
-    return float(np.polyfit(t, theta, 1)[0])
-
-
 @pytest.mark.parametrize("kind", ["whole_angle", "energy_mode_tuning"])
 def test_kernel_matches_numpy_twin(kind):
     """Paper's plant, calibrated-like knowledge a little off, noise on, a rate: 3000 steps to round-off."""
@@ -127,49 +122,131 @@ def test_calibration_phase_matches_twin():
     np.testing.assert_allclose(trace, twin_trace, rtol=1e-10, atol=1e-22)
 
 
-@pytest.mark.parametrize("rate_dps", [100.0, 1000.0])
-@pytest.mark.parametrize("kind", ["whole_angle", "energy_mode_tuning"])
-def test_perfect_plant_pattern_turns_at_minus_omega(kind, rate_dps):
-    """Isotropic plant, no noise: the pattern turns at -Omega and the loops reach their set points
-    (E2 = E0 and Q = 0; the weighted energy control's E2 = E0 (1 - d/g_E)), at the default gains.
+def pattern_rate(theta: np.ndarray, dt: float, w: float = W) -> float:
+    """The pattern's mean rate: a least-squares line through the angle with the carrier's 2w and
+    4w ripple fitted beside it (a plain line fit picks up the ripple over a window that is not a
+    whole number of its periods: +1.7e-7 of the gain at 100 deg/s over 0.2 s)."""
+    t = np.arange(theta.size) * dt
+    columns = [np.ones_like(t), t]
+    for harmonic in (2, 4):
+        columns += [np.cos(harmonic * w * t), np.sin(harmonic * w * t)]
+    return float(np.linalg.lstsq(np.stack(columns, 1), theta, rcond=None)[0][1])
 
-    Gain 1 within 5e-6: the loops read E2, Q and the antinode in the case frame, where a turning
-    line's values ripple at twice the carrier by Omega / w, and the forces that follow move the
-    gain at second order (3.6e-6 at the default gains; 1.3e-7 with the loops off, RK4's own)."""
-    sc = scenario(kind)
+
+def perfect_plant(kind: str, sub: int = 2, **fields):
+    """Isotropic plant (damping 20 1/s), no noise, the method knowing it: the kernel's settings."""
     d = 20.0
-    # Two RK4 sub-steps: at 200 kHz, RK4's own phase error splits the two circular modes by
-    # (w h)^4 / 12 of Omega, about 1e-5; halving h brings it to 6e-7.
     known = M.Knowledge(np.eye(2) * W**2, np.eye(2) * d)
-    p = record(sc, plant(d1=d, d2=d), known, sub=2)
-    omega = math.radians(rate_dps)
-    state = line(0.3, minor=0.2e-6)  # an ellipse: the quadrature loop must close it
-    dt = float(p[0]["dt"])
-    run_kernel(p, state, 40_000, omega)  # 0.2 s to settle
-    trace = run_kernel(p, state, 40_000, omega)
-    gain = mean_rate(pattern_angle(trace), dt) / -omega
-    e0 = float(p[0]["e0"])
-    if kind == "whole_angle":
-        assert abs(gain - 1.0) < 5e-6
-        assert abs(trace[-1, 8] / e0 - 1.0) < 1e-5
-    else:
-        # The mode tuning adapts on the case-frame Q, whose ripple under rotation it partly reads
-        # as a mismatch: its estimates wander by ~1e3-1e4 1/s^2 and the gain by up to 1e-5.
-        assert abs(gain - 1.0) < 2e-5
-        assert abs(trace[-1, 8] / (e0 * (1 - d / float(p[0]["ke"]))) - 1.0) < 5e-5
-    # Q at 0 on average (the mode tuning's wander leaves up to ~1.6 Omega / w); a turning line's
-    # case-frame Q ripples at twice the carrier by ~ Omega / w.
-    assert abs(trace[-4000:, 9].mean()) / e0 < (1e-6 if kind == "whole_angle" else 2.0 * omega / W)
-    assert abs(trace[-4000:, 9]).max() / e0 < (2.0 if kind == "whole_angle" else 4.0) * omega / W
+    return record(scenario(kind), plant(d1=d, d2=d), known, sub=sub, **fields)
+
+
+def derived_gain_error(p) -> float:
+    """gain - 1 the averaged equations give for a perfect plant: RK4's own and the quadrature
+    loop's reading of the case-frame Q ripple (reference_methods.ripple_gain_error)."""
+    r = p[0]
+    d = float(r["dxx"] / r["m"])
+    if r["weighted"]:  # E2 settles at E0 (1 - d / g_E); the weighted energy cancels the damping
+        eps, d_net = 1.0 - d / float(r["ke"]), 0.0
+    else:  # E2 at E0; the amplitude force along the antinode gives back half of -d Q
+        eps, d_net = 1.0, d / 2.0
+    h = float(r["dt"]) / int(r["sub"])
+    return ref.rk4_gain_error(W, h) + ref.ripple_gain_error(float(r["kq"]), float(r["kqi"]), W, eps, d_net)
 
 
 def test_free_isotropic_resonator_turns_at_minus_omega_to_1e_6():
+    """Loops off, no damping: the pattern turns at -Omega, off only by RK4's own -(w h)^4 / 24."""
     sc = scenario()
-    p = record(sc, plant(d1=0.0, d2=0.0), isotropic_knowledge(), sub=2, loops_on=0)
-    p[0]["w"] = W
     omega = math.radians(300.0)
-    trace = run_kernel(p, line(0.3), 40_000, omega)
-    assert abs(mean_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega - 1.0) < 1e-6
+    for sub in (1, 2):
+        p = record(sc, plant(d1=0.0, d2=0.0), isotropic_knowledge(), sub=sub, loops_on=0)
+        p[0]["w"] = W
+        dt = float(p[0]["dt"])
+        gain = pattern_rate(pattern_angle(run_kernel(p, line(0.3), 40_000, omega)), dt) / -omega
+        assert abs(gain - 1.0 - ref.rk4_gain_error(W, dt / sub)) < 5e-8
+        if sub == 2:
+            assert abs(gain - 1.0) < 1e-6
+
+
+@pytest.mark.parametrize("rate_dps", [100.0, 1000.0])
+@pytest.mark.parametrize("kind", ["whole_angle", "energy_mode_tuning"])
+def test_perfect_plant_loops_reach_their_set_points(kind, rate_dps):
+    """Isotropic plant, no noise, an initial ellipse the quadrature loop must close: E2 at its set
+    point (the weighted energy control's E2 = E0 (1 - d / g_E)) and Q at 0 on average."""
+    p = perfect_plant(kind)
+    omega = math.radians(rate_dps)
+    state = line(0.3, minor=0.2e-6)
+    run_kernel(p, state, 40_000, omega)  # 0.2 s to settle
+    trace = run_kernel(p, state, 40_000, omega)
+    e0 = float(p[0]["e0"])
+    set_point = e0 * (1 - 20.0 / float(p[0]["ke"])) if kind == "energy_mode_tuning" else e0
+    assert abs(trace[-1, 8] / set_point - 1.0) < (5e-5 if kind == "energy_mode_tuning" else 1e-5)
+    # The case-frame Q of a line turning at -Omega ripples at twice the carrier by Omega / w about
+    # a mean the integral holds at 0 (the mode tuning's kicked estimates, below, leave ~Omega / w).
+    assert abs(trace[-4000:, 9].mean()) / e0 < (1e-6 if kind == "whole_angle" else 2.0 * omega / W)
+    assert abs(trace[-4000:, 9]).max() / e0 < (2.0 if kind == "whole_angle" else 4.0) * omega / W
+    if kind == "energy_mode_tuning":
+        # The initial ellipse kicks the mode tuning's estimates by ~1e3-1e4 1/s^2; the quadrature
+        # integral absorbs the mismatch signal they adapt on, so they decay only at about
+        # gamma Omega / (2 w kqi) (0.4 1/s at 1000 deg/s) and pull the pattern meanwhile.
+        gain = pattern_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega
+        assert abs(gain - 1.0) < 2e-5
+
+
+@pytest.mark.parametrize("rate_dps", [100.0, 1000.0])
+@pytest.mark.parametrize(
+    "kind, fields",
+    [("whole_angle", {}), ("energy_mode_tuning", {"gamma": 0.0}), ("energy_mode_tuning", {})],
+    ids=["whole_angle", "energy_mode_tuning-no-adaptation", "energy_mode_tuning"],
+)
+def test_perfect_plant_gain_is_the_derived_figure(kind, fields, rate_dps):
+    """Isotropic plant, no noise, the loops on at the default gains: the pattern turns at -Omega
+    with the gain the averaged equations give (RK4's -(w h)^4 / 24 and the quadrature loop's
+    reading of the case-frame Q ripple), the same at every rate: a scale-factor error of -3.8e-6
+    for whole_angle and -3.1e-6 for energy_mode_tuning at two sub-steps."""
+    p = perfect_plant(kind, **fields)
+    omega = math.radians(rate_dps)
+    state = line(0.3)  # a line: no start-up transient to kick the mode tuning's estimates
+    run_kernel(p, state, 20_000, omega)  # 0.1 s to settle
+    trace = run_kernel(p, state, 20_000, omega)
+    gain = pattern_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega
+    # The adaptation, started from a line, still moves its estimates by ~1e2 1/s^2: 2e-7 of gain.
+    tolerance = 3e-7 if kind == "energy_mode_tuning" and not fields else 3e-8
+    assert abs(gain - 1.0 - derived_gain_error(p)) < tolerance
+    assert abs(derived_gain_error(p)) > 10 * tolerance  # the figure is resolved, not noise
+
+
+def test_perfect_plant_gain_against_the_numpy_twin():
+    """The NumPy twin, run from the kernel's settled state, turns the pattern at the same gain."""
+    p = perfect_plant("whole_angle")
+    omega = math.radians(1000.0)
+    state = line(0.3)
+    run_kernel(p, state, 20_000, omega)
+    n = 2000
+    exo = np.zeros((2 * n * int(p[0]["sub"]) + 1, 3))
+    exo[:, 0] = omega
+    twin_trace, _ = ref.simulate(p[0], exo, np.zeros((n, 4)), state.copy())
+    trace = run_kernel(p, state, n, omega)
+    dt = float(p[0]["dt"])
+    kernel_gain = pattern_rate(pattern_angle(trace), dt) / -omega
+    twin_gain = pattern_rate(pattern_angle(twin_trace), dt) / -omega
+    assert abs(kernel_gain - twin_gain) < 1e-9
+    assert abs(twin_gain - 1.0 - derived_gain_error(p)) < 5e-8
+
+
+def test_quadrature_integral_tuned_to_the_ripple_gives_gain_1_to_1e_6():
+    """With kqi = kq^2 / 2 + kq d_net (a loop damped at 1/sqrt(2)), the integral's and the
+    proportional gain's readings of the ripple cancel: the loops add under 3e-8 to the gain."""
+    kq, d = 200.0, 20.0
+    p = perfect_plant("whole_angle", sub=4, kqi=kq**2 / 2 + kq * d / 2)
+    omega = math.radians(1000.0)
+    state = line(0.3, minor=0.2e-6)
+    run_kernel(p, state, 40_000, omega)
+    trace = run_kernel(p, state, 20_000, omega)
+    gain = pattern_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega
+    rk4 = ref.rk4_gain_error(W, float(p[0]["dt"]) / 4)
+    assert abs(derived_gain_error(p) - rk4) < 1e-12
+    assert abs(gain - 1.0) < 1e-6
+    assert abs(gain - 1.0 - rk4) < 3e-8
 
 
 def test_damping_anisotropy_drifts_at_the_averaged_rate():
