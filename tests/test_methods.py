@@ -354,14 +354,14 @@ def json_roundtrip(metrics):
 
 
 def test_same_seed_same_bits_and_velocity_noise_shared_with_the_paper_method():
-    from gyrocli.pipeline.methods import _Noise
+    from gyrocli.pipeline.methods import ReadingNoise
     from gyrocli.pipeline.signals import draw_noise, noise_stream
 
     a = short("whole_angle")
     from gyrocli.pipeline.simulate import run
 
     assert run(a, seed=3).metrics["angle_error_std_deg"] == run(a, seed=3).metrics["angle_error_std_deg"]
-    both = _Noise(a, 3).draw(1000)
+    both = ReadingNoise(a, 3).draw(1000)
     paper = draw_noise(noise_stream(3), a.noise.sigma, 1000)
     np.testing.assert_array_equal(both[:, 2:4], paper)  # same velocity noise whatever is read
     assert abs(np.std(both[:, 0:2]) / a.noise.position_sigma - 1) < 0.05
@@ -487,3 +487,27 @@ def test_sweep_success_figure_takes_rates_of_exactly_one():
     k, n = np.array([21.0, 0.0]), np.array([21.0, 11.0])
     fig = fig_sweep_success("case", [("all", np.arange(2.0), k, n)], ["paper", "noise_2x"])
     assert fig.axes
+
+
+def test_method_run_is_scored_by_the_paper_runs_consumers():
+    """A direct method's run goes through the paper's chunk loop and consumers: the zero-phase
+    reference and the angle error's Allan series apply; what needs a rate estimate (the rate
+    gyro's angle, the rate's Allan series) is absent, not zero; the true parameters that change
+    are traced."""
+    from gyrocli.pipeline.simulate import run
+
+    raw = {**SHORT, "controller": {"kind": "whole_angle", "direct_angle": {"calibration_s": 0.03}}}
+    raw["metrics"] = {**SHORT["metrics"], "allan": True}
+    raw["plant"] = {"events": [{"time_s": 0.09, "parameter": "dxx", "scale": 1.1}]}
+    result = run(build_scenario(raw, "test"), seed=4)
+    m = result.metrics
+    assert result.status == "ok" and m["method"] == "whole_angle"
+    assert "rate_integration_error_max_deg" not in m and "angle_rate_integrated" not in result.traces
+    assert 0.2 < m["angle_error_std_zero_phase_deg"] / m["angle_error_std_deg"] < 5.0
+    assert "angle_min_adev_dps" in m["allan"] and not any(k.startswith("rate") for k in m["allan"])
+    assert "angle" in result.extras["allan"] and "rate" not in result.extras["allan"]
+    true_dxx = result.traces["true_dxx"]
+    assert true_dxx.shape == result.time.shape
+    dxx = build_scenario(raw, "test").plant.dxx
+    np.testing.assert_allclose(true_dxx[result.time >= 0.09], 1.1 * dxx)
+    np.testing.assert_allclose(true_dxx[result.time < 0.09], dxx)

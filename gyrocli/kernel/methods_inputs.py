@@ -21,6 +21,9 @@ S_PLANT = slice(_STATE["plant"], _STATE["plant"] + 4)
 S_INT_E, S_INT_Q, S_K1, S_K2 = _STATE["int_e"], _STATE["int_q"], _STATE["k1"], _STATE["k2"]
 TRACE_COLUMNS = _methods.TRACE_DTYPE.names
 NT = len(TRACE_COLUMNS)
+COLUMN = {name: j for j, name in enumerate(TRACE_COLUMNS)}  # trace row of each signal
+PLANT_ROWS = slice(COLUMN["x"], COLUMN["vy"] + 1)  # x, y, vx, vy: the true proof mass
+READING_ROWS = slice(COLUMN["zx_pos"], COLUMN["zy"] + 1)  # zx_pos, zy_pos, zx, zy: what is read
 STATUS_OK, STATUS_NONFINITE, STATUS_RUNAWAY, STATUS_LOST = 0, 1, 2, 3  # methods.h's METHOD_*
 LOST_FRACTION = 1.0e-4  # E2 below 1e-4 of its set point (the amplitude 1 %): the orbit is lost
 

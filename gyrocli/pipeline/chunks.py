@@ -57,6 +57,19 @@ def carousel_rates(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.where(t >= end, 0.0, np.where(left >= fade, rate, fading))
 
 
+def sampled_truth(
+    exo: np.ndarray, done: int, sub: int, dt: float, carry: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The true rate at each of ``done`` sample starts, the true angle there (the integral of the
+    rate by Simpson's rule over each RK4 sub-step, from ``carry``), and the carry for the next
+    chunk: the truth of a kernel's chunk from its ``exo`` array, as ``Kernel.advance`` has it."""
+    om = exo[:, 0]
+    inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) * (dt / sub / 6.0)
+    per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
+    truth, carry = running_integral(carry, per_sample[:done])
+    return om[: 2 * done * sub : 2 * sub], truth, carry
+
+
 def decimated(k0: int, n: int, every: int) -> slice:
     """The samples of a chunk (k0 .. k0 + n - 1) that are every ``every``-th of the run,
     wherever the chunk starts."""
@@ -83,10 +96,18 @@ class Chunk:
     # Filled in by the consumers that come first, for those after them:
     commanded: np.ndarray | None = None  # the carousel's commanded turn so far (rad; None: never ran)
     readout: Readout | None = None  # the sensor's angles
+    # The carrier eq. 11 reads the angle at (rad/s); None: controller.w0_hz. The direct-angle
+    # methods read it at the carrier their calibration found.
+    carrier: float | None = None
 
     @property
     def n(self) -> int:
         return self.trace.shape[1]
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The names of the trace's rows."""
+        return L.TRACE_COLUMNS
 
     def signal(self, name: str) -> np.ndarray:
         return self.trace[ROW[name]]
@@ -102,7 +123,8 @@ class Chunk:
         return self.trace[ESTIMATE_ROWS]
 
     @property
-    def omega_estimate(self) -> np.ndarray:
+    def omega_estimate(self) -> np.ndarray | None:
+        """The estimated rate (rad/s); None for a kernel that estimates none."""
         return self.trace[ROW["th_omega"]]
 
     @property
@@ -119,7 +141,7 @@ class Readout:
     delay: int  # the lag compensation (samples): sample k is scored against the truth at k - delay
     first: int  # the first sample with a truth ``delay`` samples earlier
     earlier: np.ndarray  # those truths, for samples ``first`` on (the lag compensation)
-    rate_angle: np.ndarray  # the integral of the estimated rate (a rate gyro's angle)
+    rate_angle: np.ndarray | None  # the integral of the estimated rate (a rate gyro's angle), if any
 
 
 @dataclass

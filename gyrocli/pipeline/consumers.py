@@ -88,11 +88,13 @@ class AngleReadout:
 
     def add(self, chunk: Chunk) -> None:
         states = chunk.estimate if self.band is None else [f(u) for f, u in zip(self.band, chunk.estimate)]
-        phi = self.unwrap(orbit_angle(*states, self.w0))
+        phi = self.unwrap(orbit_angle(*states, self.w0 if chunk.carrier is None else chunk.carrier))
         if chunk.commanded is not None:
             phi = phi + chunk.commanded
         measured = -self.lpf(phi)
-        rate_angle, self.rate_angle = running_integral(self.rate_angle, chunk.omega_estimate * self.dt)
+        rate_angle = None  # a kernel without a rate estimate (the direct-angle methods) has no rate gyro
+        if chunk.omega_estimate is not None:
+            rate_angle, self.rate_angle = running_integral(self.rate_angle, chunk.omega_estimate * self.dt)
         # Lag compensation: the measured angle at sample k is scored against the truth at
         # k - delay (the filter's group delay), so that error belongs to sample k - delay.
         first, earlier = self.lag_line(chunk.truth)
@@ -110,6 +112,7 @@ class AngleErrors:
         self.lagged = context.window("angle_window")
         self.uncompensated = context.window("angle_window")
         self.rate_gyro = context.window("angle_window")
+        self.rate_read = False  # the rate gyro is scored only for a kernel that estimates the rate
         self.event_time = min((ev.time_s for ev in sc.plant.events), default=None)
         self.scored = [self.lagged]  # every statistic of the lag-compensated error
         if self.event_time is not None:
@@ -126,7 +129,9 @@ class AngleErrors:
             for stats in self.scored:
                 stats.add(chunk.k0 + r.first - r.delay, lagged)
         self.uncompensated.add(chunk.k0, np.degrees(r.measured - chunk.truth))
-        self.rate_gyro.add(chunk.k0, np.degrees(r.rate_angle - chunk.truth))
+        if r.rate_angle is not None:
+            self.rate_read = True
+            self.rate_gyro.add(chunk.k0, np.degrees(r.rate_angle - chunk.truth))
 
     @property
     def unwrapped_mean_deg(self) -> float:
@@ -143,8 +148,9 @@ class AngleErrors:
             # Eq. 11's angle is defined modulo 180 deg: the unwrapped mean carries the
             # unwrapping's starting branch and the estimate's start-up turn in half turns.
             "angle_offset_deg": finite_or_none(wrap_half_turn_deg(a.mean) if a.n else math.nan),
-            "rate_integration_error_max_deg": finite_or_none(self.rate_gyro.max_abs_about_first),
         }
+        if self.rate_read:
+            metrics["rate_integration_error_max_deg"] = finite_or_none(self.rate_gyro.max_abs_about_first)
         if self.event_time is not None:
             # The lag-compensated error's mean 0-0.1 s after the event minus its mean before it.
             both = self.after.n and self.before.n
@@ -274,12 +280,20 @@ class AllanErrors:
         context.window("angle_window")
         self.series = AllanSeries(m.angle_window, context.fs, m.allan_rate_hz)
 
+        self.rate_read = False
+
     def add(self, chunk: Chunk) -> None:
         err = chunk.readout.measured - chunk.truth
-        self.series.add(chunk.k0, err, chunk.omega_estimate - chunk.omega_true)
+        if chunk.omega_estimate is None:  # no rate estimate: a placeholder, its curve dropped
+            rate_err = np.zeros(chunk.n)
+        else:
+            self.rate_read, rate_err = True, chunk.omega_estimate - chunk.omega_true
+        self.series.add(chunk.k0, err, rate_err)
 
     def finish(self, end: RunEnd) -> Part:
         curves = self.series.deviations()
+        if not self.rate_read:
+            curves.pop("rate", None)
         return Part(metrics={"allan": allan_summary(curves)}, extras={"allan": curves})
 
 

@@ -1,11 +1,15 @@
-"""Run a direct-angle control method (``controller.kind``) with the outputs of the paper's run.
+"""Run a direct-angle control method (``controller.kind``) through the paper's chunk loop.
 
-``whole_angle`` and ``energy_mode_tuning`` run on their own kernel (``kernel/_methods.pyx``):
-a start-up calibration (open loop), then their loops; the angle is read by eq. 11 on the
-measured position and velocity (the carrier frequency the calibration found), low-passed and
-scored exactly as the paper's. ``ideal`` is the paper's run with the true parameters in the
-controller and an observer that knows them (only the rate is estimated): the floor.
-The laws are in docs/methods.md.
+``whole_angle`` and ``energy_mode_tuning`` step their own kernel (``kernel/_methods.pyx``)
+behind the chunk loop's kernel interface (``MethodKernel``): a start-up calibration, open loop,
+then their loops, which ``CalibrationHandover`` closes between two chunks. Everything after the
+kernel is the paper's run's (``chunks.drive``, ``simulate.gather`` and the consumers of
+``consumers`` and ``traces``): the angle readout (eq. 11, here on the measured position and
+velocity at the calibrated carrier), the angle-error window metrics, the zero-phase reference,
+the Allan series, the traces, the divergence status. Two consumers score what only these
+methods have: the loops' errors (``LoopErrors``) and the errors of what they hold of the plant
+(``HeldParameterErrors``). ``ideal`` is the paper's run with the true parameters in the
+controller and an observer that starts from them: the floor. The laws are in docs/methods.md.
 """
 
 from __future__ import annotations
@@ -13,62 +17,29 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from ..analysis.angle import (
-    CausalFilter,
-    LagLine,
-    Unwrapper,
-    dc_group_delay,
-    lowpass,
-    orbit_angle,
-    wrap_half_turn_deg,
-)
 from ..analysis.metrics import WindowStats, finite_or_none
 from ..kernel import _methods
 from ..kernel import methods_inputs as M
-from ..scenario import PARAMETERS, Scenario, plant_at
-from .chunks import _parameter_changes, running_integral
-from .consumers import _relative
+from ..scenario import PARAMETERS, Scenario
+from .chunks import Chunk, Consumer, Kernel, Part, RunContext, RunEnd, drive, sampled_truth
+from .consumers import AllanErrors, AngleErrors, AngleReadout, ZeroPhaseReference, _relative
 from .method_calibration import calibrate
 from .signals import draw_noise, exogenous, noise_stream
-from .simulate import KIND_RUNNERS, RunResult, run
+from .simulate import KIND_RUNNERS, STATUS_TEXT, RunResult, gather, run
+from .traces import TraceWriter
 
-STATUS_TEXT = {
-    M.STATUS_OK: "ok",
-    M.STATUS_NONFINITE: "diverged",
-    M.STATUS_RUNAWAY: "diverged",
-    M.STATUS_LOST: "diverged",
-}
+# The direct methods' kernel shares the paper's status codes and adds one (methods.h).
+STATUS_TEXT[M.STATUS_LOST] = "diverged"
 REASON = {
     M.STATUS_NONFINITE: "non-finite state",
     M.STATUS_RUNAWAY: "runaway",
     M.STATUS_LOST: "amplitude lost",
 }
 LOOPS_HELD = 0.05  # RMS of E2 / E0 - 1 and of Q / E0 over the angle window below which the loops hold
-KEPT = (
-    "x",
-    "y",
-    "vx",
-    "vy",
-    "zx_pos",
-    "zy_pos",
-    "zx",
-    "zy",
-    "e2",
-    "q",
-    "r",
-    "s",
-    "int_e",
-    "int_q",
-    "k1_hat",
-    "k2_hat",
-    "e_filtered",
-    "q_filtered",
-    "ux",
-    "uy",
-)
 
 
 def ideal_scenario(sc: Scenario) -> Scenario:
@@ -103,14 +74,7 @@ def position_stream(seed: int | np.random.SeedSequence) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, 2**31)))
 
 
-def _needs_calibration(sc: Scenario) -> bool:
-    c = sc.controller
-    if c.kind == "whole_angle":
-        return "calibrated" in (c.whole_angle.stiffness_trim, c.whole_angle.damping_compensation)
-    return c.energy_mode_tuning.knowledge == "calibrated"
-
-
-class _Noise:
+class ReadingNoise:
     """Position and velocity readings' noise, (n, 4): x, y, vx, vy."""
 
     def __init__(self, sc: Scenario, seed) -> None:
@@ -127,6 +91,215 @@ class _Noise:
         return out
 
 
+@dataclass
+class MethodChunk(Chunk):
+    """A chunk of a direct method's run. Its trace rows are ``methods_inputs.TRACE_COLUMNS``;
+    the method has no observer, so its estimate of the state is what it reads (the angle is read
+    from the readings) and it has no rate estimate."""
+
+    known: M.Knowledge | None = None  # what the loops held of the plant (None: calibrating)
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return M.TRACE_COLUMNS
+
+    def signal(self, name: str) -> np.ndarray:
+        return self.trace[M.COLUMN[name]]
+
+    @property
+    def plant(self) -> np.ndarray:
+        return self.trace[M.PLANT_ROWS]
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The readings zx_pos, zy_pos, zx, zy."""
+        return self.trace[M.READING_ROWS]
+
+    @property
+    def omega_estimate(self) -> None:
+        return None
+
+
+def _needs_calibration(sc: Scenario) -> bool:
+    c = sc.controller
+    if c.kind == "whole_angle":
+        return "calibrated" in (c.whole_angle.stiffness_trim, c.whole_angle.damping_compensation)
+    return c.energy_mode_tuning.knowledge == "calibrated"
+
+
+class MethodKernel(Kernel):
+    """``_methods.simulate`` behind the chunk loop's kernel interface: ``advance(k0, n)`` returns
+    a :class:`MethodChunk`. It keeps the true plant's bookkeeping of :class:`chunks.Kernel`
+    (``true_parameters``) and replaces the paper's inputs and stepping: four readings with the
+    position channel's noise of its own, and what the method knows of the plant (``known``,
+    the true plant until the calibration hands its result over through ``close_loops``)."""
+
+    def __init__(self, sc: Scenario, seed: int | np.random.SeedSequence | None) -> None:
+        self.sc = sc
+        self.noise = ReadingNoise(sc, sc.seed if seed is None else seed)
+        self.state = M.initial_state(sc)
+        self.gamma = np.zeros(0)  # no adaptation gain: the loops' states are in the state
+        self.truth_angle = 0.0
+        self.seconds = 0.0
+        self.known = M.Knowledge.of_plant(self.true_parameters(0))
+        self.loops_on = False
+        self.carrier = 2 * math.pi * sc.controller.w0_hz  # eq. 11's carrier until the loops close
+        if not _needs_calibration(sc):
+            self.close_loops(self.known)
+
+    def close_loops(self, known: M.Knowledge) -> None:
+        """From the next chunk on, the loops act on ``known`` and the angle is read at its carrier."""
+        self.known, self.loops_on, self.carrier = known, True, known.carrier
+        M.start_trim(self.state, known)
+
+    def advance(self, k0: int, n: int) -> MethodChunk:
+        sc, sub = self.sc, self.sc.simulation.substeps
+        dt = 1.0 / sc.simulation.sample_rate
+        true_phys = self.true_parameters(k0)
+        params = M.method_params(sc, true_phys, self.known, self.loops_on)
+        exo = exogenous(sc, k0, n)
+        trace = np.empty((n, M.NT), order="F")  # so that trace.T has each signal contiguous
+        status, done, secs = _methods.simulate(params, exo, self.noise.draw(n), self.state, trace)
+        self.seconds += secs
+        omega_true, truth, self.truth_angle = sampled_truth(exo, done, sub, dt, self.truth_angle)
+        return MethodChunk(
+            k0,
+            trace[:done].T,
+            true_phys,
+            omega_true,
+            truth,
+            np.zeros(done),  # no virtual carousel
+            status,
+            None,  # no change detector
+            carrier=self.carrier,
+            known=self.known if self.loops_on else None,
+        )
+
+
+class CalibrationHandover:
+    """The start-up calibration (``direct_angle.calibration_s``): it records the open-loop
+    readings and force up to the calibration's end, where it asks a chunk to end, fits the
+    stiffness and damping (``method_calibration.calibrate``) and closes the loops on the result."""
+
+    def start(self, context: RunContext) -> None:
+        sc = context.scenario
+        self.sc, self.kernel, self.dt = sc, context.kernel, context.dt
+        calibrating = _needs_calibration(sc)
+        self.at = int(round(sc.controller.direct_angle.calibration_s * context.fs)) if calibrating else 0
+        self.record: list[np.ndarray] = []
+        self.summary: dict = {}
+        if self.at:
+            context.split_at(self.at)
+
+    def add(self, chunk: Chunk) -> None:
+        if chunk.k0 >= self.at:
+            return
+        self.record.append(np.array(chunk.trace.T))
+        if chunk.k0 + chunk.n == self.at and chunk.status == M.STATUS_OK:
+            known, self.summary = self._calibrate(np.concatenate(self.record))
+            self.kernel.close_loops(known)
+
+    def _calibrate(self, record: np.ndarray) -> tuple[M.Knowledge, dict]:
+        col = M.COLUMN
+        position = record[:, [col["zx_pos"], col["zy_pos"]]]
+        velocity = record[:, [col["zx"], col["zy"]]]
+        # The force at each reading's sample and at the next one (beta, the only force applied).
+        nxt = exogenous(self.sc, self.at, 1)[0, 1:3]
+        force = np.vstack([record[:, [col["ux"], col["uy"]]], nxt])
+        sigma = self.sc.noise.per_sample(self.sc.simulation.sample_rate)
+        return calibrate(position, velocity, force, self.sc.plant.m, self.dt, sigma)
+
+    @property
+    def refined(self) -> bool:
+        """The calibration's fit was taken (or none was needed)."""
+        return self.summary.get("calibration_refined", True)
+
+    def finish(self, end: RunEnd) -> Part:
+        metrics = {**self.summary, "calibration_s": self.at * self.dt}
+        metrics["carrier_hz"] = self.kernel.known.carrier / (2 * math.pi)
+        return Part(metrics)
+
+
+class LoopErrors:
+    """The loops' errors over ``metrics.angle_window``: E2 / E0 - 1 and Q / E0 (RMS), and
+    ``converged``: both within ``LOOPS_HELD`` (the weighted energy control's E2 sits d_bar / g_E
+    below E0 by design) and the calibration's fit taken."""
+
+    def __init__(self, calibration: CalibrationHandover) -> None:
+        self.calibration = calibration
+
+    def start(self, context: RunContext) -> None:
+        self.e0 = context.scenario.plant.orbit.semi_major**2
+        self.amplitude = context.window("angle_window")
+        self.quadrature = context.window("angle_window")
+
+    def add(self, chunk: Chunk) -> None:
+        self.amplitude.add(chunk.k0, chunk.signal("e2") / self.e0 - 1.0)
+        self.quadrature.add(chunk.k0, chunk.signal("q") / self.e0)
+
+    def finish(self, end: RunEnd) -> Part:
+        amplitude = finite_or_none(self.amplitude.rms)
+        quadrature = finite_or_none(self.quadrature.rms)
+        held = (amplitude or math.inf) < LOOPS_HELD and (quadrature or math.inf) < LOOPS_HELD
+        converged = end.ok and held and self.calibration.refined
+        return Part({"amplitude_error_rms": amplitude, "quadrature_rms": quadrature, "converged": converged})
+
+
+class HeldParameterErrors:
+    """Relative errors, over ``metrics.param_window``, of what the method holds of the plant
+    (``param_rel_error``): absent, not zero, for what it does not hold (the mass, the rate)."""
+
+    def start(self, context: RunContext) -> None:
+        self.sc, self.context = context.scenario, context
+        context.window("param_window")  # refused now if it holds no sample, not mid-run
+        self.params: dict[str, WindowStats] = {}
+
+    def held(self, chunk: MethodChunk) -> dict[str, float | np.ndarray]:
+        """What the loops held over the chunk, SI."""
+        known, m = chunk.known, self.sc.plant.m
+        k, d = known.stiffness * m, known.damping * m
+        held: dict[str, float | np.ndarray] = {}
+        c = self.sc.controller
+        if c.kind == "whole_angle":
+            if c.whole_angle.stiffness_trim == "calibrated":
+                held.update(kxx=k[0, 0], kyy=k[1, 1], kxy=k[0, 1])
+            if c.whole_angle.damping_compensation == "calibrated":
+                held.update(dxx=d[0, 0], dyy=d[1, 1], dxy=d[0, 1])
+            return held
+        mean, k1, k2 = 0.5 * (k[0, 0] + k[1, 1]), chunk.signal("k1_hat"), chunk.signal("k2_hat")
+        held.update(kxx=mean + m * k1, kyy=mean - m * k1, kxy=m * k2, dxx=d[0, 0], dyy=d[1, 1])
+        if c.energy_mode_tuning.cross_damping:
+            held["dxy"] = d[0, 1]
+        return held
+
+    def add(self, chunk: MethodChunk) -> None:
+        if chunk.known is None:  # calibrating: nothing held yet
+            return
+        for name, value in self.held(chunk).items():
+            if name not in self.params:
+                self.params[name] = self.context.window("param_window")
+            error = _relative(np.broadcast_to(value, (chunk.n,)).astype(float), chunk.true_parameters[name])
+            self.params[name].add(chunk.k0, error)
+
+    def finish(self, end: RunEnd) -> Part:
+        errors = {k: finite_or_none(v.rms) for k, v in self.params.items() if k in PARAMETERS}
+        return Part({"param_rel_error": errors})
+
+
+def method_consumers(sc: Scenario) -> list[Consumer]:
+    """The consumers of a direct method's run, in the order each chunk visits them: the
+    calibration's hand-over, the readout before what scores it, the paper run's scoring, then
+    what only these methods have."""
+    calibration, readout, angle = CalibrationHandover(), AngleReadout(), AngleErrors()
+    chain = [calibration, readout, angle, ZeroPhaseReference(readout), LoopErrors(calibration)]
+    chain.append(HeldParameterErrors())
+    if sc.metrics.allan:
+        chain.append(AllanErrors())
+    if sc.output.traces:
+        chain.append(TraceWriter(angle))
+    return chain
+
+
 def run_method(
     sc: Scenario,
     progress: Callable[[float], None] | None = None,
@@ -134,189 +307,15 @@ def run_method(
 ) -> RunResult:
     """Simulate a whole_angle or energy_mode_tuning scenario end to end (see :func:`simulate.run`)."""
     wall0 = time.perf_counter()
-    sim, fs = sc.simulation, sc.simulation.sample_rate
-    dt, n_total = 1.0 / fs, int(round(sim.duration * fs))
-    noise = _Noise(sc, sc.seed if seed is None else seed)
-    calibrating = _needs_calibration(sc)
-    n_cal = int(round(sc.controller.direct_angle.calibration_s * fs)) if calibrating else 0
-    changes = sorted({*_parameter_changes(sc, n_total), n_total} | ({n_cal} if n_cal else set()))
-    known = M.Knowledge.of_plant(plant_at(sc.plant.base(), sc.plant.events, sc.plant.drift, 0.0))
-    state = M.initial_state(sc)
-    scoring = _Scoring(sc)
-    calibration: dict = {}
-    cal_record: list[np.ndarray] = []
-    kept: dict[str, list[np.ndarray]] = {}
-    dec = sc.output.decimate if sc.output.traces else 0
-    status, steps, kernel_seconds, k0 = M.STATUS_OK, 0, 0.0, 0
-    loops_on = not calibrating
-    if loops_on:
-        M.start_trim(state, known)
-    w_read = 2 * math.pi * sc.controller.w0_hz if calibrating else known.carrier
-    while k0 < n_total:
-        n = min(sim.chunk_steps, n_total - k0, next(c for c in changes if c > k0) - k0)
-        true_phys = plant_at(sc.plant.base(), sc.plant.events, sc.plant.drift, k0 * dt)
-        params = M.method_params(sc, true_phys, known, loops_on)
-        exo = exogenous(sc, k0, n)
-        trace = np.empty((n, M.NT), order="F")
-        status, done, secs = _methods.simulate(params, exo, noise.draw(n), state, trace)
-        kernel_seconds += secs
-        tr = dict(zip(M.TRACE_COLUMNS, trace[:done].T))
-        if not loops_on:
-            cal_record.append(np.array(trace[:done]))
-        phi, measured, truth = scoring.add(k0, tr, exo, done, w_read, true_phys, known if loops_on else None)
-        if dec:
-            rows = slice((-k0) % dec, done, dec)
-            _keep(kept, "time", (k0 + np.arange(done)[rows]) * dt)
-            for name in KEPT:
-                _keep(kept, name, tr[name][rows])
-            _keep(kept, "omega", exo[: 2 * done * sim.substeps : 2 * sim.substeps, 0][rows])
-            _keep(kept, "phi", np.degrees(phi[rows]))
-            _keep(kept, "angle_measured", np.degrees(measured[rows]))
-            _keep(kept, "angle_true", np.degrees(truth[rows]))
-        steps = k0 + done
-        if progress is not None:
-            progress(steps / n_total)
-        if status != M.STATUS_OK:
-            break
-        k0 += n
-        if not loops_on and k0 == n_cal:
-            known, calibration = _calibrate(sc, np.concatenate(cal_record), n_cal, dt)
-            loops_on, w_read = True, known.carrier
-            M.start_trim(state, known)
-    metrics = scoring.metrics(status, steps, dt)
-    metrics.update(calibration)
-    metrics["calibration_s"] = n_cal * dt
-    metrics["carrier_hz"] = known.carrier / (2 * math.pi)
-    metrics["diverged_reason"] = REASON.get(status)
-    # Converged: the loops hold their set points over the angle window (the weighted energy
-    # control's E2 sits d_bar / g_E below E0 by design) and the calibration fit was taken.
-    loops_held = (metrics["amplitude_error_rms"] or math.inf) < LOOPS_HELD and (
-        metrics["quadrature_rms"] or math.inf
-    ) < LOOPS_HELD
-    metrics["converged"] = (
-        status == M.STATUS_OK and loops_held and calibration.get("calibration_refined", True)
-    )
-    metrics["kernel_seconds"] = kernel_seconds
-    traces = {k: np.concatenate(v) for k, v in kept.items()} if dec else {}
-    if dec:  # the angle offset (the initial inclination) is arbitrary, as in the paper's run
-        traces["angle_measured"] -= scoring.angle.mean if scoring.angle.n else 0.0
-    result = RunResult(
-        sc, STATUS_TEXT[status], int(steps), metrics, traces.pop("time", np.zeros(0)), traces, state.copy()
-    )
+    context = RunContext(sc, MethodKernel(sc, seed))
+    consumers = method_consumers(sc)
+    end = drive(context, consumers, progress)
+    result = gather(context, consumers, end)
+    result.final_gamma = None
+    result.metrics["method"] = sc.controller.kind
+    result.metrics["diverged_reason"] = REASON.get(end.status)
     result.metrics["wall_seconds"] = time.perf_counter() - wall0
     return result
-
-
-def _calibrate(sc: Scenario, record: np.ndarray, n_cal: int, dt: float) -> tuple[M.Knowledge, dict]:
-    col = {name: j for j, name in enumerate(M.TRACE_COLUMNS)}
-    position = record[:, [col["zx_pos"], col["zy_pos"]]]
-    velocity = record[:, [col["zx"], col["zy"]]]
-    # The force at each reading's sample and at the next one (beta, the only force applied).
-    nxt = exogenous(sc, n_cal, 1)[0, 1:3]
-    force = np.vstack([record[:, [col["ux"], col["uy"]]], nxt])
-    sigma = sc.noise.per_sample(sc.simulation.sample_rate)
-    return calibrate(position, velocity, force, sc.plant.m, dt, sigma)
-
-
-class _Scoring:
-    """The angle from eq. 11 on the readings, low-passed and scored as the paper's run does;
-    the loops' errors; the estimates' errors where the method estimates."""
-
-    def __init__(self, sc: Scenario) -> None:
-        fs = sc.simulation.sample_rate
-        self.sc, self.sub = sc, sc.simulation.substeps
-        sos = lowpass(sc.angle.order, sc.angle.cutoff_hz, fs)
-        self.lag = dc_group_delay(sos, fs)
-        delay = int(round(self.lag * fs)) if sc.angle.lag_compensation else 0
-        self.unwrap, self.lpf, self.lag_line = Unwrapper(), CausalFilter(sos), LagLine(delay)
-        self.delay = delay
-        self.angle = WindowStats(*sc.metrics.angle_window, fs)
-        self.angle_unc = WindowStats(*sc.metrics.angle_window, fs)
-        self.amplitude = WindowStats(*sc.metrics.angle_window, fs)
-        self.quadrature = WindowStats(*sc.metrics.angle_window, fs)
-        self.params: dict[str, WindowStats] = {}
-        self.truth_angle = 0.0
-        self.event_time = min((ev.time_s for ev in sc.plant.events), default=None)
-        if self.event_time is not None:
-            t_ev, t_end = self.event_time, sc.simulation.duration
-            self.before = WindowStats(max(0.0, t_ev - 0.1), t_ev, fs)
-            self.after = WindowStats(min(t_ev + 0.1, t_end), t_end, fs)
-
-    def add(self, k0, tr, exo, done, w, true_phys, known) -> np.ndarray:
-        dt = 1.0 / self.sc.simulation.sample_rate
-        phi = self.unwrap(orbit_angle(tr["zx_pos"], tr["zy_pos"], tr["zx"], tr["zy"], w))
-        measured = -self.lpf(phi)
-        om = exo[:, 0]
-        inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) * (dt / self.sub / 6.0)
-        per_sample = inc[: done * self.sub].reshape(done, self.sub).sum(axis=1)
-        truth, self.truth_angle = running_integral(self.truth_angle, per_sample)
-        first, earlier = self.lag_line(truth)
-        if done > first:
-            lagged = np.degrees(measured[first:] - earlier)
-            for stats in self._lagged():
-                stats.add(k0 + first - self.delay, lagged)
-        self.angle_unc.add(k0, np.degrees(measured - truth))
-        e0 = self.sc.plant.orbit.semi_major**2
-        self.amplitude.add(k0, tr["e2"] / e0 - 1.0)
-        self.quadrature.add(k0, tr["q"] / e0)
-        if known is not None:
-            self._add_estimates(k0, tr, true_phys, known, done)
-        return phi, measured, truth
-
-    def _lagged(self) -> list[WindowStats]:
-        return [self.angle] + ([self.before, self.after] if self.event_time is not None else [])
-
-    def _add_estimates(self, k0, tr, true_phys, known: M.Knowledge, done: int) -> None:
-        """Relative errors of what the method holds of the plant (absent what it does not)."""
-        m = self.sc.plant.m
-        k, d = known.stiffness * m, known.damping * m
-        held = {}
-        kind = self.sc.controller.kind
-        if kind == "whole_angle":
-            wa = self.sc.controller.whole_angle
-            if wa.stiffness_trim == "calibrated":
-                held.update(kxx=k[0, 0], kyy=k[1, 1], kxy=k[0, 1])
-            if wa.damping_compensation == "calibrated":
-                held.update(dxx=d[0, 0], dyy=d[1, 1], dxy=d[0, 1])
-        else:
-            mean = 0.5 * (k[0, 0] + k[1, 1])
-            held.update(kxx=mean + m * tr["k1_hat"], kyy=mean - m * tr["k1_hat"], kxy=m * tr["k2_hat"])
-            held.update(dxx=d[0, 0], dyy=d[1, 1])
-            if self.sc.controller.energy_mode_tuning.cross_damping:
-                held["dxy"] = d[0, 1]
-        fs = self.sc.simulation.sample_rate
-        for name, value in held.items():
-            stats = self.params.setdefault(name, WindowStats(*self.sc.metrics.param_window, fs))
-            stats.add(k0, _relative(np.broadcast_to(value, (done,)).astype(float), true_phys[name]))
-
-    def metrics(self, status: int, steps: int, dt: float) -> dict:
-        ok = status == M.STATUS_OK
-        out = {
-            "status": STATUS_TEXT[status],
-            "method": self.sc.controller.kind,
-            "angle_error_std_deg": finite_or_none(self.angle.std),
-            "angle_error_std_uncompensated_deg": finite_or_none(self.angle_unc.std),
-            "angle_error_max_deg": finite_or_none(self.angle.max_abs_about_mean),
-            # Eq. 11's angle is defined modulo 180 deg: the offset as the paper's run reports it.
-            "angle_offset_deg": finite_or_none(
-                wrap_half_turn_deg(self.angle.mean) if self.angle.n else math.nan
-            ),
-            "amplitude_error_rms": finite_or_none(self.amplitude.rms),
-            "quadrature_rms": finite_or_none(self.quadrature.rms),
-            "param_rel_error": {k: finite_or_none(v.rms) for k, v in self.params.items() if k in PARAMETERS},
-            "lag_s": self.lag,
-            "steps": int(steps),
-            "diverged_at_s": None if ok else finite_or_none(steps * dt),
-        }
-        if self.event_time is not None:
-            out["event_angle_bias_deg"] = finite_or_none(
-                self.after.mean - self.before.mean if self.after.n and self.before.n else math.nan
-            )
-        return out
-
-
-def _keep(store: dict[str, list[np.ndarray]], name: str, value: np.ndarray) -> None:
-    store.setdefault(name, []).append(np.array(value, copy=True))
 
 
 KIND_RUNNERS.update(whole_angle=run_method, energy_mode_tuning=run_method, ideal=run_ideal)
