@@ -21,8 +21,9 @@ py.extension_module('_core',
   subdir: 'gyrocli/kernel')
 
 # The direct-angle control methods beside the paper's (controller.kind), an entry point of
-# their own: their settings record is written once in methods.h, in the contract's format, and
-# read by Cython through the declarations contract.py generates from it.
+# their own: the true plant and the integration settings are the contract's (methods.h includes
+# contract.h); their own settings, state and trace row are written once in methods.h, in the
+# contract's format, and read by Cython through the declarations contract.py generates from it.
 methods_pxi = custom_target('methods.pxi',
   input: 'gyrocli/kernel/methods.h',
   output: 'methods.pxi',
@@ -30,7 +31,7 @@ methods_pxi = custom_target('methods.pxi',
   command: [py, files('gyrocli/kernel/contract.py'), '@INPUT@', '@OUTPUT@'])
 
 py.extension_module('_methods',
-  'gyrocli/kernel/_methods.pyx', methods_pxi,
+  'gyrocli/kernel/_methods.pyx', contract_pxi, methods_pxi,
   c_args: ['-O3'],
   include_directories: include_directories('gyrocli/kernel'),
   cython_args: ['-3', '-I', meson.current_build_dir()],

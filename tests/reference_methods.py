@@ -2,8 +2,9 @@
 their averaged equations computed by quadrature.
 
 Written from docs/methods.md, not from the kernel: vectors and matrices, the antinode from
-atan2, a dict of settings. ``simulate`` takes the kernel's arguments (a settings record, exo,
-noise, state) and returns the trace and the final state, to be compared to round-off.
+atan2, a dict of settings. ``simulate`` takes the kernel's arguments (its two settings records
+as one dict, exo, noise, state) and returns the trace and the final state, to be compared to
+round-off.
 ``averaged_rates`` gives the slow variables' derivatives (E2, Q, R, S, the loops' integrators and
 the mode-tuning estimates) averaged over one carrier cycle with the slow variables held: the
 first-order averaged equations of the whole-angle literature, without hand algebra.
@@ -18,9 +19,10 @@ import numpy as np
 J = np.array([[0.0, 1.0], [-1.0, 0.0]])  # the Coriolis term 2 Omega J q' = 2 Omega (y', -x')
 
 
-def settings(record) -> dict:
-    """A kernel settings record as a plain dict of floats."""
-    return {name: float(record[name]) for name in record.dtype.names}
+def settings(*records) -> dict:
+    """The kernel's settings records (the true plant's and the controller's) as one plain dict of
+    floats (array fields, which the direct methods do not read, left out)."""
+    return {name: float(r[name]) for r in records for name in r.dtype.names if not r.dtype[name].shape}
 
 
 def sym(a: float, b: float, c: float) -> np.ndarray:
@@ -82,9 +84,9 @@ def derivative(
     return np.concatenate([v, a, dloops])
 
 
-def simulate(record, exo: np.ndarray, noise: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Step as the kernel does (RK4, noise held per sample); returns (trace (n, 20), state)."""
-    p = settings(record)
+def simulate(p: dict, exo: np.ndarray, noise: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Step as the kernel does (RK4, noise held per sample) on the settings ``p`` (:func:`settings`);
+    returns (trace (n, 20), state)."""
     sub = int(p["sub"])
     h = p["dt"] / sub
     x = np.array(state, dtype=float)

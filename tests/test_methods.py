@@ -48,10 +48,32 @@ def isotropic_knowledge() -> M.Knowledge:
     return M.Knowledge(np.eye(2) * W**2, np.zeros((2, 2)))
 
 
-def record(sc, true_plant, known, **fields):
-    p = M.method_params(sc, true_plant, known, loops_on=True)
+class Settings:
+    """The kernel's two records, read and written by field name: the true plant and the
+    integration settings (the paper kernel's Params record) and the controller's (MethodParams)."""
+
+    def __init__(self, sc, true_plant, known, loops_on: bool = True) -> None:
+        self.plant = M.plant_record(sc, true_plant)
+        self.params = M.method_params(sc, known, loops_on)
+
+    def _record(self, name: str):
+        return self.params[0] if name in self.params.dtype.names else self.plant
+
+    def __getitem__(self, name: str):
+        return self._record(name)[name]
+
+    def __setitem__(self, name: str, value) -> None:
+        self._record(name)[name] = value
+
+    def as_dict(self) -> dict:
+        """For the NumPy twin."""
+        return ref.settings(self.plant, self.params[0])
+
+
+def record(sc, true_plant, known, **fields) -> Settings:
+    p = Settings(sc, true_plant, known)
     for name, value in fields.items():
-        p[0][name] = value
+        p[name] = value
     return p
 
 
@@ -62,11 +84,11 @@ def line(angle: float, amplitude: float = 1e-6, minor: float = 0.0) -> np.ndarra
 
 
 def run_kernel(p, state, n, omega=0.0, noise=None):
-    exo = np.zeros((2 * n * int(p[0]["sub"]) + 1, 3))
+    exo = np.zeros((2 * n * int(p["sub"]) + 1, 3))
     exo[:, 0] = omega
     noise = np.zeros((n, 4)) if noise is None else noise
     trace = np.empty((n, M.NT))
-    status, done, _ = _methods.simulate(p, exo, noise, state, trace)
+    status, done, _ = _methods.simulate(p.plant, p.params, exo, noise, state, trace)
     assert status == M.STATUS_OK and done == n
     return trace
 
@@ -85,7 +107,7 @@ def test_kernel_matches_numpy_twin(kind):
     true = sc.plant.base()
     exact = M.Knowledge.of_plant(true)
     known = M.Knowledge(exact.stiffness * (1 + 1e-4), exact.damping * np.array([[1.02, 0.9], [0.9, 0.97]]))
-    p = M.method_params(sc, true, known, loops_on=True)
+    p = Settings(sc, true, known)
     state = M.initial_state(sc)
     M.start_trim(state, known)
     n = 3000
@@ -95,9 +117,9 @@ def test_kernel_matches_numpy_twin(kind):
     exo[:, 0] = np.radians(200.0) * np.sin(2 * np.pi * 10 * np.arange(2 * n + 1) * 2.5e-6 + 0.3)
     trace = np.empty((n, M.NT))
     kstate = state.copy()
-    status, done, _ = _methods.simulate(p, exo, noise, kstate, trace)
+    status, done, _ = _methods.simulate(p.plant, p.params, exo, noise, kstate, trace)
     assert status == M.STATUS_OK and done == n
-    twin_trace, twin_state = ref.simulate(p[0], exo, noise, state)
+    twin_trace, twin_state = ref.simulate(p.as_dict(), exo, noise, state)
     np.testing.assert_allclose(
         kstate[:4], twin_state[:4], rtol=0, atol=1e-12 * np.abs(twin_state[:4]).max() * 1e3
     )
@@ -105,11 +127,41 @@ def test_kernel_matches_numpy_twin(kind):
     assert np.max(np.abs(trace - twin_trace) / scale) < 1e-9
 
 
+def test_method_kernel_shares_the_contracts_plant_fields():
+    """methods.h repeats nothing of contract.h: the true plant and the integration settings are
+    read from a Params record (filled as the paper's run fills it), the controller's record holds
+    only the methods' own fields, and the true proof mass leads the state and the trace row."""
+    from gyrocli.kernel import layout as L
+    from gyrocli.kernel.inputs import kernel_inputs
+
+    assert not set(_methods.PARAMS_DTYPE.names) & set(L.PARAMS_DTYPE.names)
+    sc = scenario()
+    paper = kernel_inputs(sc)[0]
+    mine = M.plant_record(sc, sc.plant.base())
+    for name in (
+        "m",
+        "kxx",
+        "kyy",
+        "kxy",
+        "dxx",
+        "dyy",
+        "dxy",
+        "centrifugal",
+        "angacc",
+        "dt",
+        "sub",
+        "runaway",
+    ):
+        assert mine[name] == paper[name]
+    assert M.TRACE_COLUMNS[:4] == L.TRACE_COLUMNS[:4] == ("x", "y", "vx", "vy")
+    assert M.S_PLANT == L.S_PLANT
+
+
 def test_calibration_phase_matches_twin():
     """Open loop (loops_on = 0): the excitation is the only force, in kernel and twin alike."""
     sc = scenario()
     true = sc.plant.base()
-    p = M.method_params(sc, true, M.Knowledge.of_plant(true), loops_on=False)
+    p = Settings(sc, true, M.Knowledge.of_plant(true), loops_on=False)
     n = 1000
     exo = np.zeros((2 * n + 1, 3))
     exo[:, 1] = 7.27e-6 * np.sin(2 * np.pi * 500 * np.arange(2 * n + 1) * 2.5e-6)
@@ -117,8 +169,8 @@ def test_calibration_phase_matches_twin():
     state = M.initial_state(sc)
     trace = np.empty((n, M.NT))
     kstate = state.copy()
-    _methods.simulate(p, exo, np.zeros((n, 4)), kstate, trace)
-    twin_trace, twin_state = ref.simulate(p[0], exo, np.zeros((n, 4)), state)
+    _methods.simulate(p.plant, p.params, exo, np.zeros((n, 4)), kstate, trace)
+    twin_trace, twin_state = ref.simulate(p.as_dict(), exo, np.zeros((n, 4)), state)
     np.testing.assert_allclose(trace, twin_trace, rtol=1e-10, atol=1e-22)
 
 
@@ -143,7 +195,7 @@ def perfect_plant(kind: str, sub: int = 2, **fields):
 def derived_gain_error(p) -> float:
     """gain - 1 the averaged equations give for a perfect plant: RK4's own and the quadrature
     loop's reading of the case-frame Q ripple (reference_methods.ripple_gain_error)."""
-    r = p[0]
+    r = p
     d = float(r["dxx"] / r["m"])
     if r["weighted"]:  # E2 settles at E0 (1 - d / g_E); the weighted energy cancels the damping
         eps, d_net = 1.0 - d / float(r["ke"]), 0.0
@@ -159,8 +211,8 @@ def test_free_isotropic_resonator_turns_at_minus_omega_to_1e_6():
     omega = math.radians(300.0)
     for sub in (1, 2):
         p = record(sc, plant(d1=0.0, d2=0.0), isotropic_knowledge(), sub=sub, loops_on=0)
-        p[0]["w"] = W
-        dt = float(p[0]["dt"])
+        p["w"] = W
+        dt = float(p["dt"])
         gain = pattern_rate(pattern_angle(run_kernel(p, line(0.3), 40_000, omega)), dt) / -omega
         assert abs(gain - 1.0 - ref.rk4_gain_error(W, dt / sub)) < 5e-8
         if sub == 2:
@@ -177,8 +229,8 @@ def test_perfect_plant_loops_reach_their_set_points(kind, rate_dps):
     state = line(0.3, minor=0.2e-6)
     run_kernel(p, state, 40_000, omega)  # 0.2 s to settle
     trace = run_kernel(p, state, 40_000, omega)
-    e0 = float(p[0]["e0"])
-    set_point = e0 * (1 - 20.0 / float(p[0]["ke"])) if kind == "energy_mode_tuning" else e0
+    e0 = float(p["e0"])
+    set_point = e0 * (1 - 20.0 / float(p["ke"])) if kind == "energy_mode_tuning" else e0
     assert abs(trace[-1, 8] / set_point - 1.0) < (5e-5 if kind == "energy_mode_tuning" else 1e-5)
     # The case-frame Q of a line turning at -Omega ripples at twice the carrier by Omega / w about
     # a mean the integral holds at 0 (the mode tuning's kicked estimates, below, leave ~Omega / w).
@@ -188,7 +240,7 @@ def test_perfect_plant_loops_reach_their_set_points(kind, rate_dps):
         # The initial ellipse kicks the mode tuning's estimates by ~1e3-1e4 1/s^2; the quadrature
         # integral absorbs the mismatch signal they adapt on, so they decay only at about
         # gamma Omega / (2 w kqi) (0.4 1/s at 1000 deg/s) and pull the pattern meanwhile.
-        gain = pattern_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega
+        gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
         assert abs(gain - 1.0) < 2e-5
 
 
@@ -208,7 +260,7 @@ def test_perfect_plant_gain_is_the_derived_figure(kind, fields, rate_dps):
     state = line(0.3)  # a line: no start-up transient to kick the mode tuning's estimates
     run_kernel(p, state, 20_000, omega)  # 0.1 s to settle
     trace = run_kernel(p, state, 20_000, omega)
-    gain = pattern_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega
+    gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
     # The adaptation, started from a line, still moves its estimates by ~1e2 1/s^2: 2e-7 of gain.
     tolerance = 3e-7 if kind == "energy_mode_tuning" and not fields else 3e-8
     assert abs(gain - 1.0 - derived_gain_error(p)) < tolerance
@@ -222,11 +274,11 @@ def test_perfect_plant_gain_against_the_numpy_twin():
     state = line(0.3)
     run_kernel(p, state, 20_000, omega)
     n = 2000
-    exo = np.zeros((2 * n * int(p[0]["sub"]) + 1, 3))
+    exo = np.zeros((2 * n * int(p["sub"]) + 1, 3))
     exo[:, 0] = omega
-    twin_trace, _ = ref.simulate(p[0], exo, np.zeros((n, 4)), state.copy())
+    twin_trace, _ = ref.simulate(p.as_dict(), exo, np.zeros((n, 4)), state.copy())
     trace = run_kernel(p, state, n, omega)
-    dt = float(p[0]["dt"])
+    dt = float(p["dt"])
     kernel_gain = pattern_rate(pattern_angle(trace), dt) / -omega
     twin_gain = pattern_rate(pattern_angle(twin_trace), dt) / -omega
     assert abs(kernel_gain - twin_gain) < 1e-9
@@ -242,8 +294,8 @@ def test_quadrature_integral_tuned_to_the_ripple_gives_gain_1_to_1e_6():
     state = line(0.3, minor=0.2e-6)
     run_kernel(p, state, 40_000, omega)
     trace = run_kernel(p, state, 20_000, omega)
-    gain = pattern_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega
-    rk4 = ref.rk4_gain_error(W, float(p[0]["dt"]) / 4)
+    gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
+    rk4 = ref.rk4_gain_error(W, float(p["dt"]) / 4)
     assert abs(derived_gain_error(p) - rk4) < 1e-12
     assert abs(gain - 1.0) < 1e-6
     assert abs(gain - 1.0 - rk4) < 3e-8
@@ -255,10 +307,10 @@ def test_damping_anisotropy_drifts_at_the_averaged_rate():
     sc = scenario(whole_angle={"damping_compensation": "none", "stiffness_trim": "given"})
     d1, d2, th_tau = 18.0, 30.0, math.radians(20.0)
     p = record(sc, plant(d1=d1, d2=d2, th_d=th_tau), isotropic_knowledge())
-    p[0]["w"] = W
-    assert p[0]["f11"] == 0 and p[0]["f12"] == 0 and p[0]["f22"] == 0
+    p["w"] = W
+    assert p["f11"] == 0 and p["f12"] == 0 and p["f22"] == 0
     state = line(th_tau + math.radians(45.0))
-    dt = float(p[0]["dt"])
+    dt = float(p["dt"])
     trace = run_kernel(p, state, 4000)  # 20 ms: the pattern turns by ~2.5 deg
     theta = pattern_angle(trace)
     measured = (theta[-1] - theta[0]) / (theta.size * dt)
@@ -275,7 +327,7 @@ def test_damping_compensation_given_cancels_the_drift():
     p = record(sc, true, known)
     state = line(math.radians(65.0))
     trace = run_kernel(p, state, 4000)
-    theta = pattern_angle(trace, float(p[0]["w"]))
+    theta = pattern_angle(trace, float(p["w"]))
     uncompensated = 0.25 * (30.0 - 18.0) * 0.02  # rad over the 20 ms, at the largest rate
     assert abs(theta[-1] - theta[0]) < 2e-3 * uncompensated
 
@@ -290,16 +342,16 @@ def test_stiffness_mismatch_quadrature_loop_holds_q_and_cuts_the_drift():
     n, drift, q_late = 20_000, {}, {}
     for label, kq, kqi in (("proportional", 200.0, 0.0), ("off", 0.0, 0.0), ("pi", 200.0, 1e4)):
         p = record(sc, true, isotropic_knowledge(), kq=kq, kqi=kqi)
-        p[0]["w"] = W
+        p["w"] = W
         state = line(math.radians(32.5))
         slow0 = np.array([*ref.slow_variables(state[:2], state[2:4], W), 0, 0, 0, 0, 0, 0])
         theta = pattern_angle(run_kernel(p, state, n // 2))
         late = run_kernel(p, state, n // 2)
         theta = np.concatenate([theta, pattern_angle(late)])
         theta = np.unwrap(theta, period=np.pi)
-        averaged = ref.averaged_angle(ref.settings(p[0]), slow0, 0.0, n * float(p[0]["dt"]))
+        averaged = ref.averaged_angle(p.as_dict(), slow0, 0.0, n * float(p["dt"]))
         drift[label] = (theta[-1] - theta[0], averaged[-1] - averaged[0])
-        q_late[label] = abs(late[:, 9]).max() / float(p[0]["e0"])
+        q_late[label] = abs(late[:, 9]).max() / float(p["e0"])
     sim_ratio = drift["proportional"][0] / drift["off"][0]
     avg_ratio = drift["proportional"][1] / drift["off"][1]
     assert 0 < sim_ratio < 0.2

@@ -4,10 +4,12 @@
 (``controller.kind``: ``whole_angle``, ``energy_mode_tuning``); the laws are in ``docs/methods.md``.
 
 An entry point of its own, so the paper's kernel (``_core.pyx``) and its speed are untouched.
-Its contract is ``methods.h`` (in the format of ``contract.h``): the settings record
-``MethodParams``, the state ``MethodState`` and the trace row ``MethodTraceRow``; Python fills a
-``PARAMS_DTYPE`` record by field name (``gyrocli/kernel/methods_inputs.py``). The plain-NumPy
-twin is ``tests/reference_methods.py``.
+Its contract is ``methods.h`` (in the format of ``contract.h``, which it includes): the true plant
+and the integration settings are the paper kernel's ``Params`` fields (one record of
+``_core.PARAMS_DTYPE``, filled by ``kernel/inputs.plant_fields``); the controller's settings
+record ``MethodParams``, the state ``MethodState`` and the trace row ``MethodTraceRow`` are its
+own; Python fills a ``PARAMS_DTYPE`` record by field name (``gyrocli/kernel/methods_inputs.py``).
+The plain-NumPy twin is ``tests/reference_methods.py``.
 
 Design:
 a) the plant is eq. 1 (true parameters); the controller reads position and velocity, each with
@@ -23,8 +25,9 @@ import numpy as np
 from libc.math cimport fabs, isfinite, sqrt
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
-# MethodParams, MethodState, MethodTraceRow and the status codes of methods.h, declared for
-# Cython at build time.
+# Params and the status codes of contract.h, then MethodParams, MethodState, MethodTraceRow and
+# METHOD_LOST of methods.h, declared for Cython at build time.
+include "contract.pxi"
 include "methods.pxi"
 
 
@@ -116,7 +119,7 @@ cdef inline void acceleration(const MethodParams* P, const double* X, const doub
         dX[7] = 0.0
 
 
-cdef inline void rhs(const MethodParams* P, const double* X, double om, double omdot,
+cdef inline void rhs(const Params* T, const MethodParams* P, const double* X, double om, double omdot,
                      double bx, double by, const double* noise, double* dX) noexcept nogil:
     cdef double z[4]
     cdef double ux, uy, ax, ay
@@ -134,17 +137,17 @@ cdef inline void rhs(const MethodParams* P, const double* X, double om, double o
             dX[i] = 0.0
     dX[0] = X[2]
     dX[1] = X[3]
-    dX[2] = (ux - P.dxx * X[2] - P.dxy * X[3] - P.kxx * X[0] - P.kxy * X[1]) / P.m + 2.0 * om * X[3]
-    dX[3] = (uy - P.dxy * X[2] - P.dyy * X[3] - P.kxy * X[0] - P.kyy * X[1]) / P.m - 2.0 * om * X[2]
-    if P.centrifugal:
+    dX[2] = (ux - T.dxx * X[2] - T.dxy * X[3] - T.kxx * X[0] - T.kxy * X[1]) / T.m + 2.0 * om * X[3]
+    dX[3] = (uy - T.dxy * X[2] - T.dyy * X[3] - T.kxy * X[0] - T.kyy * X[1]) / T.m - 2.0 * om * X[2]
+    if T.centrifugal:
         dX[2] = dX[2] + om * om * X[0]
         dX[3] = dX[3] + om * om * X[1]
-    if P.angacc:
+    if T.angacc:
         dX[2] = dX[2] + omdot * X[1]
         dX[3] = dX[3] - omdot * X[0]
 
 
-cdef inline void rk4(const MethodParams* P, double* X, const double* e0, const double* e1,
+cdef inline void rk4(const Params* T, const MethodParams* P, double* X, const double* e0, const double* e1,
                      const double* e2, const double* noise) noexcept nogil:
     # One classical RK4 sub-step; the rate's derivative from the parabola through its three
     # instants, as the paper's kernel does.
@@ -153,21 +156,21 @@ cdef inline void rk4(const MethodParams* P, double* X, const double* e0, const d
     cdef double k3[METHOD_NX]
     cdef double k4[METHOD_NX]
     cdef double tmp[METHOD_NX]
-    cdef double h = P.dt / P.sub
+    cdef double h = T.dt / T.sub
     cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
     cdef double d1 = (e2[0] - e0[0]) / h
     cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
     cdef int i
-    rhs(P, X, e0[0], d0, e0[1], e0[2], noise, k1)
+    rhs(T, P, X, e0[0], d0, e0[1], e0[2], noise, k1)
     for i in range(METHOD_NX):
         tmp[i] = X[i] + 0.5 * h * k1[i]
-    rhs(P, tmp, e1[0], d1, e1[1], e1[2], noise, k2)
+    rhs(T, P, tmp, e1[0], d1, e1[1], e1[2], noise, k2)
     for i in range(METHOD_NX):
         tmp[i] = X[i] + 0.5 * h * k2[i]
-    rhs(P, tmp, e1[0], d1, e1[1], e1[2], noise, k3)
+    rhs(T, P, tmp, e1[0], d1, e1[1], e1[2], noise, k3)
     for i in range(METHOD_NX):
         tmp[i] = X[i] + h * k3[i]
-    rhs(P, tmp, e2[0], d2, e2[1], e2[2], noise, k4)
+    rhs(T, P, tmp, e2[0], d2, e2[1], e2[2], noise, k4)
     for i in range(METHOD_NX):
         X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
@@ -202,22 +205,22 @@ cdef inline void record(const MethodParams* P, const double* X, const double* no
         trace[row, 19] = by
 
 
-cdef inline int check(const MethodParams* P, const double* X) noexcept nogil:
+cdef inline int check(const Params* T, const MethodParams* P, const double* X) noexcept nogil:
     cdef double z[4]
     cdef double e2, q, r, s
     cdef int i
     for i in range(METHOD_NX):
         if not isfinite(X[i]):
-            return METHOD_NONFINITE
-    if fabs(X[0]) > P.runaway or fabs(X[1]) > P.runaway:
-        return METHOD_RUNAWAY
+            return STATUS_NONFINITE
+    if fabs(X[0]) > T.runaway or fabs(X[1]) > T.runaway:
+        return STATUS_RUNAWAY
     if P.loops_on:
         for i in range(4):
             z[i] = X[i]
         averaged(P, z, &e2, &q, &r, &s)
         if e2 < P.lost * P.e0:
             return METHOD_LOST
-    return METHOD_OK
+    return STATUS_OK
 
 
 cdef inline double now() noexcept nogil:
@@ -226,25 +229,41 @@ cdef inline double now() noexcept nogil:
     return ts.tv_sec + 1e-9 * ts.tv_nsec
 
 
-def simulate(const MethodParams[::1] params, const double[:, ::1] exo, const double[:, ::1] noise,
-             double[::1] state, double[:, :] trace):
+cdef Params read_plant(object plant) except *:
+    # One Params record (a 0-d or one-element array of _core.PARAMS_DTYPE): the true plant and
+    # the integration settings; the paper's observer and controller fields are not read.
+    cdef const Params[::1] view
+    try:
+        view = np.asarray(plant).reshape(-1)
+    except ValueError as exc:
+        raise ValueError(f"plant must be one Params record (_core.PARAMS_DTYPE): {exc}") from None
+    if view.shape[0] != 1:
+        raise ValueError(f"plant must be one Params record, got {view.shape[0]}")
+    return view[0]
+
+
+def simulate(object plant, const MethodParams[::1] params, const double[:, ::1] exo,
+             const double[:, ::1] noise, double[::1] state, double[:, :] trace):
     """Advance the closed loop by ``noise.shape[0]`` samples.
 
-    ``params``: one record of ``PARAMS_DTYPE``. ``exo`` (2 n sub + 1, 3): Omega, beta_x, beta_y
+    ``plant``: one record of the paper kernel's ``_core.PARAMS_DTYPE``, of which the true plant
+    and the integration settings are read (``methods_inputs.plant_record``). ``params``: one
+    record of ``PARAMS_DTYPE``, the controller's. ``exo`` (2 n sub + 1, 3): Omega, beta_x, beta_y
     at the sub-step and half-sub-step instants (as the paper's kernel takes it). ``noise``
     (n, 4): the noise of x, y, vx, vy readings, held over each sample. ``state`` (10) is
     updated in place, so consecutive calls continue a run. ``trace`` (n, 20) or empty: the
     columns of ``methods_inputs.TRACE_COLUMNS`` at each sample's start.
     Returns ``(status, steps_done, kernel_seconds)``.
     """
+    cdef Params T = read_plant(plant)
     if params.shape[0] != 1:
         raise ValueError("params must hold exactly one record")
     cdef MethodParams P = params[0]
     cdef Py_ssize_t n = noise.shape[0], k, i
-    if P.sub < 1:
+    if T.sub < 1:
         raise ValueError("sub-steps must be >= 1")
-    if exo.shape[0] != 2 * n * P.sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 4:
-        raise ValueError(f"exo must be ({2 * n * P.sub + 1}, 3) and noise ({n}, 4)")
+    if exo.shape[0] != 2 * n * T.sub + 1 or exo.shape[1] != 3 or noise.shape[1] != 4:
+        raise ValueError(f"exo must be ({2 * n * T.sub + 1}, 3) and noise ({n}, 4)")
     if state.shape[0] != METHOD_NX:
         raise ValueError(f"state must have {METHOD_NX} entries")
     cdef bint keep = trace.shape[0] > 0
@@ -252,7 +271,7 @@ def simulate(const MethodParams[::1] params, const double[:, ::1] exo, const dou
         raise ValueError(f"trace must be ({n}, {METHOD_NT}) or empty")
     cdef double X[METHOD_NX]
     cdef double t_start, t_end
-    cdef int status = METHOD_OK, s
+    cdef int status = STATUS_OK, s
     cdef Py_ssize_t steps = 0
     cdef const double* e
     for i in range(METHOD_NX):
@@ -261,14 +280,14 @@ def simulate(const MethodParams[::1] params, const double[:, ::1] exo, const dou
         t_start = now()
         for k in range(n):
             if keep:
-                e = &exo[2 * k * P.sub, 0]
+                e = &exo[2 * k * T.sub, 0]
                 record(&P, X, &noise[k, 0], e[1], e[2], trace, k)
-            for s in range(P.sub):
-                e = &exo[2 * (k * P.sub + s), 0]
-                rk4(&P, X, e, e + 3, e + 6, &noise[k, 0])
+            for s in range(T.sub):
+                e = &exo[2 * (k * T.sub + s), 0]
+                rk4(&T, &P, X, e, e + 3, e + 6, &noise[k, 0])
             steps = k + 1
-            status = check(&P, X)
-            if status != METHOD_OK:
+            status = check(&T, &P, X)
+            if status != STATUS_OK:
                 break
         t_end = now()
     for i in range(METHOD_NX):

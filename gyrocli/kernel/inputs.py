@@ -41,14 +41,26 @@ def initial_theta(scenario: Scenario) -> np.ndarray:
     return th
 
 
+def plant_fields(p: np.ndarray, scenario: Scenario, plant: dict[str, float] | None = None) -> None:
+    """Fill a record's true plant (``plant``, SI; the scenario's by default) and its integration
+    settings: the fields the paper's kernel and the direct methods' kernel (methods.h) share."""
+    pl, sim = scenario.plant, scenario.simulation
+    for name in PARAMETERS:  # m, kxx, kyy, kxy, dxx, dyy, dxy: the record's plant fields
+        p[name] = getattr(pl, name) if plant is None else plant[name]
+    p["centrifugal"] = pl.centrifugal
+    p["angacc"] = pl.angular_acceleration
+    p["dt"] = 1.0 / sim.sample_rate
+    p["sub"] = sim.substeps
+    p["runaway"] = sim.runaway_m
+
+
 def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The kernel's parameter record p (``layout.PARAMS_DTYPE``), initial state and Gamma."""
     pl, ob, sim = scenario.plant, scenario.observer, scenario.simulation
     w0 = 2 * math.pi * scenario.controller.w0_hz
     position = scenario.noise.measurement == "position"
     p = L.new_params()
-    for name in PARAMETERS:  # m, kxx, kyy, kxy, dxx, dyy, dxy: the record's plant fields
-        p[name] = getattr(pl, name)
+    plant_fields(p, scenario)
     p["w0sq"] = w0 * w0
     p["g1x"] = p["g1y"] = ob.position_gain if position else 0.0
     p["g2x"], p["g2y"] = ob.l31, ob.l42
@@ -74,16 +86,11 @@ def kernel_inputs(scenario: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarra
     p["filtered"] = ob.update != "paper" or position
     p["aug"] = ob.update == "augmented"
     p["qdecay"] = ob.process_noise_decay_s
-    p["dt"] = 1.0 / sim.sample_rate
-    p["sub"] = sim.substeps
-    p["runaway"] = sim.runaway_m
     p["controller_kind"] = L.CONTROLLER_LYAPUNOV
     p["use_true"] = scenario.controller.use_true_parameters
     car = scenario.controller.carousel
     p["carousel"] = math.radians(car.rate_dps)
     p["carousel_end"], p["carousel_fade"] = car.until_s, car.fade_s
-    p["centrifugal"] = pl.centrifugal
-    p["angacc"] = pl.angular_acceleration
     p["sampled"] = sim.mode == "sampled"
     p["delay"] = sim.delay_samples
     p["predict"] = sim.predict

@@ -2,10 +2,14 @@
  * methods.h -- the contract of the direct-angle methods' kernel (_methods.pyx), written once.
  *
  * controller.kind whole_angle and energy_mode_tuning run on an entry point of their own: they
- * have no observer, read position and velocity, and carry the loops' states. Their settings
- * record (MethodParams), state (MethodState) and trace row (MethodTraceRow) are defined here,
- * in the format of contract.h (one field per line, "int" or "double", a description comment;
- * flags are int), and read by Cython through the declarations contract.py generates from this
+ * have no observer, read position and velocity, and carry the loops' states. What they share
+ * with the paper's kernel is taken from its contract (contract.h), not written again: the true
+ * plant and the integration settings are the fields of a Params record (its "Plant" section and
+ * dt, sub, runaway), filled by the same code (gyrocli/kernel/inputs.py, plant_fields), and the
+ * status codes are its STATUS_*. What is theirs alone is defined here, in the format of
+ * contract.h (one field per line, "int" or "double", a description comment; flags are int): the
+ * controller's settings (MethodParams), the state (MethodState) and the trace row
+ * (MethodTraceRow), read by Cython through the declarations contract.py generates from this
  * file at build time (methods.pxi). gyrocli/kernel/methods_inputs.py fills a MethodParams record
  * by field name and names the state's and the trace's columns from the dtypes _methods.pyx
  * derives from these structs. The laws are in docs/methods.md.
@@ -13,24 +17,13 @@
 #ifndef GYROCLI_KERNEL_METHODS_H
 #define GYROCLI_KERNEL_METHODS_H
 
-/* Status codes _methods.simulate returns (the first three as the paper's kernel's). */
-enum { METHOD_OK = 0, METHOD_NONFINITE = 1, METHOD_RUNAWAY = 2, METHOD_LOST = 3 };
+#include "contract.h"
+
+/* The status code the direct methods add to the paper kernel's STATUS_*. */
+enum { METHOD_LOST = 3 };
+_Static_assert(METHOD_LOST > STATUS_RUNAWAY, "METHOD_LOST follows the contract's status codes");
 
 typedef struct {
-    /* -- Plant (true values, SI; the run updates them at events and drift) -- */
-    double m;              /* proof mass (kg) */
-    double kxx;            /* stiffness along x (N/m) */
-    double kyy;            /* stiffness along y (N/m) */
-    double kxy;            /* stiffness coupling (N/m) */
-    double dxx;            /* damping along x (N s/m) */
-    double dyy;            /* damping along y (N s/m) */
-    double dxy;            /* damping coupling (N s/m) */
-    int centrifugal;       /* 1: the plant gets + Omega^2 x, + Omega^2 y in the accelerations */
-    int angacc;            /* 1: the plant gets + Omega' y, - Omega' x */
-    /* -- Integration -- */
-    double dt;             /* sample period (s) */
-    int sub;               /* RK4 sub-steps per sample */
-    double runaway;        /* |x| or |y| above this (m) stops the run as diverged */
     /* -- Controller (per unit mass: u = mass a) -- */
     int loops_on;          /* 0: calibration phase, open loop, the excitation beta the only force */
     double mass;           /* the mass the controller assumes (kg) */
@@ -99,5 +92,10 @@ enum {
     METHOD_NX = sizeof(MethodState) / sizeof(double),
     METHOD_NT = sizeof(MethodTraceRow) / sizeof(double)
 };
+
+/* The true proof mass leads the state and the trace row as in the paper's kernel (contract.h). */
+_Static_assert(offsetof(MethodState, plant) == offsetof(State, plant), "state: plant first");
+_Static_assert(offsetof(MethodTraceRow, x) == offsetof(TraceRow, x), "trace: x, y, vx, vy first");
+_Static_assert(offsetof(MethodTraceRow, vy) == offsetof(TraceRow, vy), "trace: x, y, vx, vy first");
 
 #endif

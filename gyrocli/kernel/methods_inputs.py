@@ -1,6 +1,8 @@
 """A scenario of a direct-angle method turned into the inputs of ``_methods.simulate``.
 
-The settings are one record of ``_methods.PARAMS_DTYPE`` (the kernel's C struct), filled by
+The true plant and the integration settings are one record of the paper kernel's
+``layout.PARAMS_DTYPE`` (the fields the two kernels share, filled as the paper's run fills them);
+the controller's settings are one record of ``_methods.PARAMS_DTYPE`` (methods.h), filled by
 name; what the method knows of the plant (stiffness and damping per unit mass) comes in as a
 :class:`Knowledge`, from the start-up calibration or the true plant.
 """
@@ -14,6 +16,9 @@ import numpy as np
 
 from ..scenario import Scenario
 from . import _methods
+from . import layout as L
+from .inputs import plant_fields
+from .layout import new_params
 
 NX = _methods.STATE_DTYPE.itemsize // 8
 _STATE = {name: _methods.STATE_DTYPE.fields[name][1] // 8 for name in _methods.STATE_DTYPE.names}
@@ -24,7 +29,8 @@ NT = len(TRACE_COLUMNS)
 COLUMN = {name: j for j, name in enumerate(TRACE_COLUMNS)}  # trace row of each signal
 PLANT_ROWS = slice(COLUMN["x"], COLUMN["vy"] + 1)  # x, y, vx, vy: the true proof mass
 READING_ROWS = slice(COLUMN["zx_pos"], COLUMN["zy"] + 1)  # zx_pos, zy_pos, zx, zy: what is read
-STATUS_OK, STATUS_NONFINITE, STATUS_RUNAWAY, STATUS_LOST = 0, 1, 2, 3  # methods.h's METHOD_*
+STATUS_OK, STATUS_NONFINITE, STATUS_RUNAWAY = L.STATUS_OK, L.STATUS_NONFINITE, L.STATUS_RUNAWAY
+STATUS_LOST = _methods.CONSTANTS["METHOD_LOST"]  # the status methods.h adds to contract.h's
 LOST_FRACTION = 1.0e-4  # E2 below 1e-4 of its set point (the amplitude 1 %): the orbit is lost
 
 
@@ -52,18 +58,18 @@ class Knowledge:
         return matrix - 0.5 * np.trace(matrix) * np.eye(2)
 
 
-def method_params(sc: Scenario, plant: dict[str, float], known: Knowledge, loops_on: bool) -> np.ndarray:
-    """The kernel's settings record for the true ``plant`` (SI) and what the method ``known``."""
+def plant_record(sc: Scenario, plant: dict[str, float]) -> np.ndarray:
+    """The true ``plant`` (SI) and the integration settings, as the kernel reads them: the
+    fields of the paper kernel's record (contract.h's Params) that the two kernels share."""
+    p = new_params()
+    plant_fields(p, sc, plant)
+    return p
+
+
+def method_params(sc: Scenario, known: Knowledge, loops_on: bool) -> np.ndarray:
+    """The controller's settings record for what the method ``known``s of the plant."""
     p = np.zeros(1, dtype=_methods.PARAMS_DTYPE)
     rec = p[0]
-    for name in ("m", "kxx", "kyy", "kxy", "dxx", "dyy", "dxy"):
-        rec[name] = plant[name]
-    sim = sc.simulation
-    rec["dt"] = 1.0 / sim.sample_rate
-    rec["sub"] = sim.substeps
-    rec["runaway"] = sim.runaway_m
-    rec["centrifugal"] = int(sc.plant.centrifugal)
-    rec["angacc"] = int(sc.plant.angular_acceleration)
     rec["loops_on"] = int(loops_on)
     rec["mass"] = sc.plant.m  # the methods assume the mass known
     rec["w"] = known.carrier

@@ -156,10 +156,11 @@ class MethodKernel(Kernel):
         sc, sub = self.sc, self.sc.simulation.substeps
         dt = 1.0 / sc.simulation.sample_rate
         true_phys = self.true_parameters(k0)
-        params = M.method_params(sc, true_phys, self.known, self.loops_on)
+        plant = M.plant_record(sc, true_phys)
+        params = M.method_params(sc, self.known, self.loops_on)
         exo = exogenous(sc, k0, n)
         trace = np.empty((n, M.NT), order="F")  # so that trace.T has each signal contiguous
-        status, done, secs = _methods.simulate(params, exo, self.noise.draw(n), self.state, trace)
+        status, done, secs = _methods.simulate(plant, params, exo, self.noise.draw(n), self.state, trace)
         self.seconds += secs
         omega_true, truth, self.truth_angle = sampled_truth(exo, done, sub, dt, self.truth_angle)
         return MethodChunk(
