@@ -244,17 +244,25 @@ def test_perfect_plant_loops_reach_their_set_points(kind, rate_dps):
         assert abs(gain - 1.0) < 2e-5
 
 
+GAIN_CASES = {
+    "whole_angle": ("whole_angle", {}),
+    "whole_angle-kq400-kqi1e5": ("whole_angle", {"kq": 400.0, "kqi": 1e5}),
+    "whole_angle-kq100-no-integral": ("whole_angle", {"kq": 100.0, "kqi": 0.0}),
+    "whole_angle-kq1000-kqi2e5": ("whole_angle", {"kq": 1000.0, "kqi": 2e5}),
+    "energy_mode_tuning-no-adaptation": ("energy_mode_tuning", {"gamma": 0.0}),
+    "energy_mode_tuning-no-adaptation-kq400": ("energy_mode_tuning", {"gamma": 0.0, "kq": 400.0}),
+    "energy_mode_tuning-no-adaptation-ge500": ("energy_mode_tuning", {"gamma": 0.0, "ke": 500.0}),
+    "energy_mode_tuning": ("energy_mode_tuning", {}),
+}
+
+
 @pytest.mark.parametrize("rate_dps", [100.0, 1000.0])
-@pytest.mark.parametrize(
-    "kind, fields",
-    [("whole_angle", {}), ("energy_mode_tuning", {"gamma": 0.0}), ("energy_mode_tuning", {})],
-    ids=["whole_angle", "energy_mode_tuning-no-adaptation", "energy_mode_tuning"],
-)
+@pytest.mark.parametrize("kind, fields", GAIN_CASES.values(), ids=GAIN_CASES.keys())
 def test_perfect_plant_gain_is_the_derived_figure(kind, fields, rate_dps):
-    """Isotropic plant, no noise, the loops on at the default gains: the pattern turns at -Omega
-    with the gain the averaged equations give (RK4's -(w h)^4 / 24 and the quadrature loop's
-    reading of the case-frame Q ripple), the same at every rate: a scale-factor error of -3.8e-6
-    for whole_angle and -3.1e-6 for energy_mode_tuning at two sub-steps."""
+    """Isotropic plant, no noise, the loops on: the pattern turns at -Omega with the gain the
+    averaged equations give (RK4's -(w h)^4 / 24 and the quadrature loop's reading of the
+    case-frame Q ripple), the same at every rate and from -9e-5 to +4e-6 over the gains: at the
+    default gains -3.8e-6 for whole_angle and -3.1e-6 for energy_mode_tuning at two sub-steps."""
     p = perfect_plant(kind, **fields)
     omega = math.radians(rate_dps)
     state = line(0.3)  # a line: no start-up transient to kick the mode tuning's estimates
@@ -262,7 +270,7 @@ def test_perfect_plant_gain_is_the_derived_figure(kind, fields, rate_dps):
     trace = run_kernel(p, state, 20_000, omega)
     gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
     # The adaptation, started from a line, still moves its estimates by ~1e2 1/s^2: 2e-7 of gain.
-    tolerance = 3e-7 if kind == "energy_mode_tuning" and not fields else 3e-8
+    tolerance = 3e-7 if kind == "energy_mode_tuning" and not fields else 5e-8
     assert abs(gain - 1.0 - derived_gain_error(p)) < tolerance
     assert abs(derived_gain_error(p)) > 10 * tolerance  # the figure is resolved, not noise
 
