@@ -280,7 +280,7 @@ def test_budget_counts_match_the_simulator():
 
 def test_every_shipped_scenario_is_within_the_budget():
     for path in sorted((PAPER.parent).glob("*.yaml")):
-        if not path.name.startswith("sweep"):
+        if not path.name.startswith(("sweep", "plan")):  # sweep files and test plans are not scenarios
             sc, _ = load_scenario(path)
             budget_module.check_budget(budget_module.run_cost(sc), str(path))
 
