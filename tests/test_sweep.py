@@ -481,9 +481,14 @@ def test_shipped_sweeps_expand():
 
 @pytest.mark.parametrize("path", sorted((ROOT / "configs").glob("*.yaml")), ids=lambda p: p.stem)
 def test_every_shipped_file_loads(path):
-    # load_sweep resolves and validates every run of a sweep; a scenario validates alone.
+    # load_sweep resolves and validates every run of a sweep; a test plan validates as a plan
+    # (gyro characterize); a scenario validates alone.
     if path.stem.startswith("sweep_"):
         assert load_sweep(path).runs
+    elif path.stem.startswith("plan_"):
+        from gyrocli.bench.plan import load_plan
+
+        load_plan(path)
     else:
         load_scenario(path)
 
