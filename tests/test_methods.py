@@ -48,10 +48,32 @@ def isotropic_knowledge() -> M.Knowledge:
     return M.Knowledge(np.eye(2) * W**2, np.zeros((2, 2)))
 
 
-def record(sc, true_plant, known, **fields):
-    p = M.method_params(sc, true_plant, known, loops_on=True)
+class Settings:
+    """The kernel's two records, read and written by field name: the true plant and the
+    integration settings (the paper kernel's Params record) and the controller's (MethodParams)."""
+
+    def __init__(self, sc, true_plant, known, loops_on: bool = True) -> None:
+        self.plant = M.plant_record(sc, true_plant)
+        self.params = M.method_params(sc, known, loops_on)
+
+    def _record(self, name: str):
+        return self.params[0] if name in self.params.dtype.names else self.plant
+
+    def __getitem__(self, name: str):
+        return self._record(name)[name]
+
+    def __setitem__(self, name: str, value) -> None:
+        self._record(name)[name] = value
+
+    def as_dict(self) -> dict:
+        """For the NumPy twin."""
+        return ref.settings(self.plant, self.params[0])
+
+
+def record(sc, true_plant, known, **fields) -> Settings:
+    p = Settings(sc, true_plant, known)
     for name, value in fields.items():
-        p[0][name] = value
+        p[name] = value
     return p
 
 
@@ -62,11 +84,11 @@ def line(angle: float, amplitude: float = 1e-6, minor: float = 0.0) -> np.ndarra
 
 
 def run_kernel(p, state, n, omega=0.0, noise=None):
-    exo = np.zeros((2 * n * int(p[0]["sub"]) + 1, 3))
+    exo = np.zeros((2 * n * int(p["sub"]) + 1, 3))
     exo[:, 0] = omega
     noise = np.zeros((n, 4)) if noise is None else noise
     trace = np.empty((n, M.NT))
-    status, done, _ = _methods.simulate(p, exo, noise, state, trace)
+    status, done, _ = _methods.simulate(p.plant, p.params, exo, noise, state, trace)
     assert status == M.STATUS_OK and done == n
     return trace
 
@@ -78,11 +100,6 @@ def pattern_angle(trace, w=W) -> np.ndarray:
     return np.unwrap(0.5 * np.arctan2(s, r), period=np.pi)
 
 
-def mean_rate(theta: np.ndarray, dt: float) -> float:
-    t = np.arange(theta.size) * dt
-    return float(np.polyfit(t, theta, 1)[0])
-
-
 @pytest.mark.parametrize("kind", ["whole_angle", "energy_mode_tuning"])
 def test_kernel_matches_numpy_twin(kind):
     """Paper's plant, calibrated-like knowledge a little off, noise on, a rate: 3000 steps to round-off."""
@@ -90,7 +107,7 @@ def test_kernel_matches_numpy_twin(kind):
     true = sc.plant.base()
     exact = M.Knowledge.of_plant(true)
     known = M.Knowledge(exact.stiffness * (1 + 1e-4), exact.damping * np.array([[1.02, 0.9], [0.9, 0.97]]))
-    p = M.method_params(sc, true, known, loops_on=True)
+    p = Settings(sc, true, known)
     state = M.initial_state(sc)
     M.start_trim(state, known)
     n = 3000
@@ -100,9 +117,9 @@ def test_kernel_matches_numpy_twin(kind):
     exo[:, 0] = np.radians(200.0) * np.sin(2 * np.pi * 10 * np.arange(2 * n + 1) * 2.5e-6 + 0.3)
     trace = np.empty((n, M.NT))
     kstate = state.copy()
-    status, done, _ = _methods.simulate(p, exo, noise, kstate, trace)
+    status, done, _ = _methods.simulate(p.plant, p.params, exo, noise, kstate, trace)
     assert status == M.STATUS_OK and done == n
-    twin_trace, twin_state = ref.simulate(p[0], exo, noise, state)
+    twin_trace, twin_state = ref.simulate(p.as_dict(), exo, noise, state)
     np.testing.assert_allclose(
         kstate[:4], twin_state[:4], rtol=0, atol=1e-12 * np.abs(twin_state[:4]).max() * 1e3
     )
@@ -110,11 +127,41 @@ def test_kernel_matches_numpy_twin(kind):
     assert np.max(np.abs(trace - twin_trace) / scale) < 1e-9
 
 
+def test_method_kernel_shares_the_contracts_plant_fields():
+    """methods.h repeats nothing of contract.h: the true plant and the integration settings are
+    read from a Params record (filled as the paper's run fills it), the controller's record holds
+    only the methods' own fields, and the true proof mass leads the state and the trace row."""
+    from gyrocli.kernel import layout as L
+    from gyrocli.kernel.inputs import kernel_inputs
+
+    assert not set(_methods.PARAMS_DTYPE.names) & set(L.PARAMS_DTYPE.names)
+    sc = scenario()
+    paper = kernel_inputs(sc)[0]
+    mine = M.plant_record(sc, sc.plant.base())
+    for name in (
+        "m",
+        "kxx",
+        "kyy",
+        "kxy",
+        "dxx",
+        "dyy",
+        "dxy",
+        "centrifugal",
+        "angacc",
+        "dt",
+        "sub",
+        "runaway",
+    ):
+        assert mine[name] == paper[name]
+    assert M.TRACE_COLUMNS[:4] == L.TRACE_COLUMNS[:4] == ("x", "y", "vx", "vy")
+    assert M.S_PLANT == L.S_PLANT
+
+
 def test_calibration_phase_matches_twin():
     """Open loop (loops_on = 0): the excitation is the only force, in kernel and twin alike."""
     sc = scenario()
     true = sc.plant.base()
-    p = M.method_params(sc, true, M.Knowledge.of_plant(true), loops_on=False)
+    p = Settings(sc, true, M.Knowledge.of_plant(true), loops_on=False)
     n = 1000
     exo = np.zeros((2 * n + 1, 3))
     exo[:, 1] = 7.27e-6 * np.sin(2 * np.pi * 500 * np.arange(2 * n + 1) * 2.5e-6)
@@ -122,54 +169,144 @@ def test_calibration_phase_matches_twin():
     state = M.initial_state(sc)
     trace = np.empty((n, M.NT))
     kstate = state.copy()
-    _methods.simulate(p, exo, np.zeros((n, 4)), kstate, trace)
-    twin_trace, twin_state = ref.simulate(p[0], exo, np.zeros((n, 4)), state)
+    _methods.simulate(p.plant, p.params, exo, np.zeros((n, 4)), kstate, trace)
+    twin_trace, twin_state = ref.simulate(p.as_dict(), exo, np.zeros((n, 4)), state)
     np.testing.assert_allclose(trace, twin_trace, rtol=1e-10, atol=1e-22)
+
+
+def pattern_rate(theta: np.ndarray, dt: float, w: float = W) -> float:
+    """The pattern's mean rate: a least-squares line through the angle with the carrier's 2w and
+    4w ripple fitted beside it (a plain line fit picks up the ripple over a window that is not a
+    whole number of its periods: +1.7e-7 of the gain at 100 deg/s over 0.2 s)."""
+    t = np.arange(theta.size) * dt
+    columns = [np.ones_like(t), t]
+    for harmonic in (2, 4):
+        columns += [np.cos(harmonic * w * t), np.sin(harmonic * w * t)]
+    return float(np.linalg.lstsq(np.stack(columns, 1), theta, rcond=None)[0][1])
+
+
+def perfect_plant(kind: str, sub: int = 2, **fields):
+    """Isotropic plant (damping 20 1/s), no noise, the method knowing it: the kernel's settings."""
+    d = 20.0
+    known = M.Knowledge(np.eye(2) * W**2, np.eye(2) * d)
+    return record(scenario(kind), plant(d1=d, d2=d), known, sub=sub, **fields)
+
+
+def derived_gain_error(p) -> float:
+    """gain - 1 the averaged equations give for a perfect plant: RK4's own and the quadrature
+    loop's reading of the case-frame Q ripple (reference_methods.ripple_gain_error)."""
+    r = p
+    d = float(r["dxx"] / r["m"])
+    if r["weighted"]:  # E2 settles at E0 (1 - d / g_E); the weighted energy cancels the damping
+        eps, d_net = 1.0 - d / float(r["ke"]), 0.0
+    else:  # E2 at E0; the amplitude force along the antinode gives back half of -d Q
+        eps, d_net = 1.0, d / 2.0
+    h = float(r["dt"]) / int(r["sub"])
+    return ref.rk4_gain_error(W, h) + ref.ripple_gain_error(float(r["kq"]), float(r["kqi"]), W, eps, d_net)
+
+
+def test_free_isotropic_resonator_turns_at_minus_omega_to_1e_6():
+    """Loops off, no damping: the pattern turns at -Omega, off only by RK4's own -(w h)^4 / 24."""
+    sc = scenario()
+    omega = math.radians(300.0)
+    for sub in (1, 2):
+        p = record(sc, plant(d1=0.0, d2=0.0), isotropic_knowledge(), sub=sub, loops_on=0)
+        p["w"] = W
+        dt = float(p["dt"])
+        gain = pattern_rate(pattern_angle(run_kernel(p, line(0.3), 40_000, omega)), dt) / -omega
+        assert abs(gain - 1.0 - ref.rk4_gain_error(W, dt / sub)) < 5e-8
+        if sub == 2:
+            assert abs(gain - 1.0) < 1e-6
 
 
 @pytest.mark.parametrize("rate_dps", [100.0, 1000.0])
 @pytest.mark.parametrize("kind", ["whole_angle", "energy_mode_tuning"])
-def test_perfect_plant_pattern_turns_at_minus_omega(kind, rate_dps):
-    """Isotropic plant, no noise: the pattern turns at -Omega and the loops reach their set points
-    (E2 = E0 and Q = 0; the weighted energy control's E2 = E0 (1 - d/g_E)), at the default gains.
-
-    Gain 1 within 5e-6: the loops read E2, Q and the antinode in the case frame, where a turning
-    line's values ripple at twice the carrier by Omega / w, and the forces that follow move the
-    gain at second order (3.6e-6 at the default gains; 1.3e-7 with the loops off, RK4's own)."""
-    sc = scenario(kind)
-    d = 20.0
-    # Two RK4 sub-steps: at 200 kHz, RK4's own phase error splits the two circular modes by
-    # (w h)^4 / 12 of Omega, about 1e-5; halving h brings it to 6e-7.
-    known = M.Knowledge(np.eye(2) * W**2, np.eye(2) * d)
-    p = record(sc, plant(d1=d, d2=d), known, sub=2)
+def test_perfect_plant_loops_reach_their_set_points(kind, rate_dps):
+    """Isotropic plant, no noise, an initial ellipse the quadrature loop must close: E2 at its set
+    point (the weighted energy control's E2 = E0 (1 - d / g_E)) and Q at 0 on average."""
+    p = perfect_plant(kind)
     omega = math.radians(rate_dps)
-    state = line(0.3, minor=0.2e-6)  # an ellipse: the quadrature loop must close it
-    dt = float(p[0]["dt"])
+    state = line(0.3, minor=0.2e-6)
     run_kernel(p, state, 40_000, omega)  # 0.2 s to settle
     trace = run_kernel(p, state, 40_000, omega)
-    gain = mean_rate(pattern_angle(trace), dt) / -omega
-    e0 = float(p[0]["e0"])
-    if kind == "whole_angle":
-        assert abs(gain - 1.0) < 5e-6
-        assert abs(trace[-1, 8] / e0 - 1.0) < 1e-5
-    else:
-        # The mode tuning adapts on the case-frame Q, whose ripple under rotation it partly reads
-        # as a mismatch: its estimates wander by ~1e3-1e4 1/s^2 and the gain by up to 1e-5.
-        assert abs(gain - 1.0) < 2e-5
-        assert abs(trace[-1, 8] / (e0 * (1 - d / float(p[0]["ke"]))) - 1.0) < 5e-5
-    # Q at 0 on average (the mode tuning's wander leaves up to ~1.6 Omega / w); a turning line's
-    # case-frame Q ripples at twice the carrier by ~ Omega / w.
+    e0 = float(p["e0"])
+    set_point = e0 * (1 - 20.0 / float(p["ke"])) if kind == "energy_mode_tuning" else e0
+    assert abs(trace[-1, 8] / set_point - 1.0) < (5e-5 if kind == "energy_mode_tuning" else 1e-5)
+    # The case-frame Q of a line turning at -Omega ripples at twice the carrier by Omega / w about
+    # a mean the integral holds at 0 (the mode tuning's kicked estimates, below, leave ~Omega / w).
     assert abs(trace[-4000:, 9].mean()) / e0 < (1e-6 if kind == "whole_angle" else 2.0 * omega / W)
     assert abs(trace[-4000:, 9]).max() / e0 < (2.0 if kind == "whole_angle" else 4.0) * omega / W
+    if kind == "energy_mode_tuning":
+        # The initial ellipse kicks the mode tuning's estimates by ~1e3-1e4 1/s^2; the quadrature
+        # integral absorbs the mismatch signal they adapt on, so they decay only at about
+        # gamma Omega / (2 w kqi) (0.4 1/s at 1000 deg/s) and pull the pattern meanwhile.
+        gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
+        assert abs(gain - 1.0) < 2e-5
 
 
-def test_free_isotropic_resonator_turns_at_minus_omega_to_1e_6():
-    sc = scenario()
-    p = record(sc, plant(d1=0.0, d2=0.0), isotropic_knowledge(), sub=2, loops_on=0)
-    p[0]["w"] = W
-    omega = math.radians(300.0)
-    trace = run_kernel(p, line(0.3), 40_000, omega)
-    assert abs(mean_rate(pattern_angle(trace), float(p[0]["dt"])) / -omega - 1.0) < 1e-6
+GAIN_CASES = {
+    "whole_angle": ("whole_angle", {}),
+    "whole_angle-kq400-kqi1e5": ("whole_angle", {"kq": 400.0, "kqi": 1e5}),
+    "whole_angle-kq100-no-integral": ("whole_angle", {"kq": 100.0, "kqi": 0.0}),
+    "whole_angle-kq1000-kqi2e5": ("whole_angle", {"kq": 1000.0, "kqi": 2e5}),
+    "energy_mode_tuning-no-adaptation": ("energy_mode_tuning", {"gamma": 0.0}),
+    "energy_mode_tuning-no-adaptation-kq400": ("energy_mode_tuning", {"gamma": 0.0, "kq": 400.0}),
+    "energy_mode_tuning-no-adaptation-ge500": ("energy_mode_tuning", {"gamma": 0.0, "ke": 500.0}),
+    "energy_mode_tuning": ("energy_mode_tuning", {}),
+}
+
+
+@pytest.mark.parametrize("rate_dps", [100.0, 1000.0])
+@pytest.mark.parametrize("kind, fields", GAIN_CASES.values(), ids=GAIN_CASES.keys())
+def test_perfect_plant_gain_is_the_derived_figure(kind, fields, rate_dps):
+    """Isotropic plant, no noise, the loops on: the pattern turns at -Omega with the gain the
+    averaged equations give (RK4's -(w h)^4 / 24 and the quadrature loop's reading of the
+    case-frame Q ripple), the same at every rate and from -9e-5 to +4e-6 over the gains: at the
+    default gains -3.8e-6 for whole_angle and -3.1e-6 for energy_mode_tuning at two sub-steps."""
+    p = perfect_plant(kind, **fields)
+    omega = math.radians(rate_dps)
+    state = line(0.3)  # a line: no start-up transient to kick the mode tuning's estimates
+    run_kernel(p, state, 20_000, omega)  # 0.1 s to settle
+    trace = run_kernel(p, state, 20_000, omega)
+    gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
+    # The adaptation, started from a line, still moves its estimates by ~1e2 1/s^2: 2e-7 of gain.
+    tolerance = 3e-7 if kind == "energy_mode_tuning" and not fields else 5e-8
+    assert abs(gain - 1.0 - derived_gain_error(p)) < tolerance
+    assert abs(derived_gain_error(p)) > 10 * tolerance  # the figure is resolved, not noise
+
+
+def test_perfect_plant_gain_against_the_numpy_twin():
+    """The NumPy twin, run from the kernel's settled state, turns the pattern at the same gain."""
+    p = perfect_plant("whole_angle")
+    omega = math.radians(1000.0)
+    state = line(0.3)
+    run_kernel(p, state, 20_000, omega)
+    n = 2000
+    exo = np.zeros((2 * n * int(p["sub"]) + 1, 3))
+    exo[:, 0] = omega
+    twin_trace, _ = ref.simulate(p.as_dict(), exo, np.zeros((n, 4)), state.copy())
+    trace = run_kernel(p, state, n, omega)
+    dt = float(p["dt"])
+    kernel_gain = pattern_rate(pattern_angle(trace), dt) / -omega
+    twin_gain = pattern_rate(pattern_angle(twin_trace), dt) / -omega
+    assert abs(kernel_gain - twin_gain) < 1e-9
+    assert abs(twin_gain - 1.0 - derived_gain_error(p)) < 5e-8
+
+
+def test_quadrature_integral_tuned_to_the_ripple_gives_gain_1_to_1e_6():
+    """With kqi = kq^2 / 2 + kq d_net (a loop damped at 1/sqrt(2)), the integral's and the
+    proportional gain's readings of the ripple cancel: the loops add under 3e-8 to the gain."""
+    kq, d = 200.0, 20.0
+    p = perfect_plant("whole_angle", sub=4, kqi=kq**2 / 2 + kq * d / 2)
+    omega = math.radians(1000.0)
+    state = line(0.3, minor=0.2e-6)
+    run_kernel(p, state, 40_000, omega)
+    trace = run_kernel(p, state, 20_000, omega)
+    gain = pattern_rate(pattern_angle(trace), float(p["dt"])) / -omega
+    rk4 = ref.rk4_gain_error(W, float(p["dt"]) / 4)
+    assert abs(derived_gain_error(p) - rk4) < 1e-12
+    assert abs(gain - 1.0) < 1e-6
+    assert abs(gain - 1.0 - rk4) < 3e-8
 
 
 def test_damping_anisotropy_drifts_at_the_averaged_rate():
@@ -178,10 +315,10 @@ def test_damping_anisotropy_drifts_at_the_averaged_rate():
     sc = scenario(whole_angle={"damping_compensation": "none", "stiffness_trim": "given"})
     d1, d2, th_tau = 18.0, 30.0, math.radians(20.0)
     p = record(sc, plant(d1=d1, d2=d2, th_d=th_tau), isotropic_knowledge())
-    p[0]["w"] = W
-    assert p[0]["f11"] == 0 and p[0]["f12"] == 0 and p[0]["f22"] == 0
+    p["w"] = W
+    assert p["f11"] == 0 and p["f12"] == 0 and p["f22"] == 0
     state = line(th_tau + math.radians(45.0))
-    dt = float(p[0]["dt"])
+    dt = float(p["dt"])
     trace = run_kernel(p, state, 4000)  # 20 ms: the pattern turns by ~2.5 deg
     theta = pattern_angle(trace)
     measured = (theta[-1] - theta[0]) / (theta.size * dt)
@@ -198,7 +335,7 @@ def test_damping_compensation_given_cancels_the_drift():
     p = record(sc, true, known)
     state = line(math.radians(65.0))
     trace = run_kernel(p, state, 4000)
-    theta = pattern_angle(trace, float(p[0]["w"]))
+    theta = pattern_angle(trace, float(p["w"]))
     uncompensated = 0.25 * (30.0 - 18.0) * 0.02  # rad over the 20 ms, at the largest rate
     assert abs(theta[-1] - theta[0]) < 2e-3 * uncompensated
 
@@ -213,16 +350,16 @@ def test_stiffness_mismatch_quadrature_loop_holds_q_and_cuts_the_drift():
     n, drift, q_late = 20_000, {}, {}
     for label, kq, kqi in (("proportional", 200.0, 0.0), ("off", 0.0, 0.0), ("pi", 200.0, 1e4)):
         p = record(sc, true, isotropic_knowledge(), kq=kq, kqi=kqi)
-        p[0]["w"] = W
+        p["w"] = W
         state = line(math.radians(32.5))
         slow0 = np.array([*ref.slow_variables(state[:2], state[2:4], W), 0, 0, 0, 0, 0, 0])
         theta = pattern_angle(run_kernel(p, state, n // 2))
         late = run_kernel(p, state, n // 2)
         theta = np.concatenate([theta, pattern_angle(late)])
         theta = np.unwrap(theta, period=np.pi)
-        averaged = ref.averaged_angle(ref.settings(p[0]), slow0, 0.0, n * float(p[0]["dt"]))
+        averaged = ref.averaged_angle(p.as_dict(), slow0, 0.0, n * float(p["dt"]))
         drift[label] = (theta[-1] - theta[0], averaged[-1] - averaged[0])
-        q_late[label] = abs(late[:, 9]).max() / float(p[0]["e0"])
+        q_late[label] = abs(late[:, 9]).max() / float(p["e0"])
     sim_ratio = drift["proportional"][0] / drift["off"][0]
     avg_ratio = drift["proportional"][1] / drift["off"][1]
     assert 0 < sim_ratio < 0.2
@@ -277,14 +414,14 @@ def json_roundtrip(metrics):
 
 
 def test_same_seed_same_bits_and_velocity_noise_shared_with_the_paper_method():
-    from gyrocli.pipeline.methods import _Noise
+    from gyrocli.pipeline.methods import ReadingNoise
     from gyrocli.pipeline.signals import draw_noise, noise_stream
 
     a = short("whole_angle")
     from gyrocli.pipeline.simulate import run
 
     assert run(a, seed=3).metrics["angle_error_std_deg"] == run(a, seed=3).metrics["angle_error_std_deg"]
-    both = _Noise(a, 3).draw(1000)
+    both = ReadingNoise(a, 3).draw(1000)
     paper = draw_noise(noise_stream(3), a.noise.sigma, 1000)
     np.testing.assert_array_equal(both[:, 2:4], paper)  # same velocity noise whatever is read
     assert abs(np.std(both[:, 0:2]) / a.noise.position_sigma - 1) < 0.05
@@ -410,3 +547,27 @@ def test_sweep_success_figure_takes_rates_of_exactly_one():
     k, n = np.array([21.0, 0.0]), np.array([21.0, 11.0])
     fig = fig_sweep_success("case", [("all", np.arange(2.0), k, n)], ["paper", "noise_2x"])
     assert fig.axes
+
+
+def test_method_run_is_scored_by_the_paper_runs_consumers():
+    """A direct method's run goes through the paper's chunk loop and consumers: the zero-phase
+    reference and the angle error's Allan series apply; what needs a rate estimate (the rate
+    gyro's angle, the rate's Allan series) is absent, not zero; the true parameters that change
+    are traced."""
+    from gyrocli.pipeline.simulate import run
+
+    raw = {**SHORT, "controller": {"kind": "whole_angle", "direct_angle": {"calibration_s": 0.03}}}
+    raw["metrics"] = {**SHORT["metrics"], "allan": True}
+    raw["plant"] = {"events": [{"time_s": 0.09, "parameter": "dxx", "scale": 1.1}]}
+    result = run(build_scenario(raw, "test"), seed=4)
+    m = result.metrics
+    assert result.status == "ok" and m["method"] == "whole_angle"
+    assert "rate_integration_error_max_deg" not in m and "angle_rate_integrated" not in result.traces
+    assert 0.2 < m["angle_error_std_zero_phase_deg"] / m["angle_error_std_deg"] < 5.0
+    assert "angle_min_adev_dps" in m["allan"] and not any(k.startswith("rate") for k in m["allan"])
+    assert "angle" in result.extras["allan"] and "rate" not in result.extras["allan"]
+    true_dxx = result.traces["true_dxx"]
+    assert true_dxx.shape == result.time.shape
+    dxx = build_scenario(raw, "test").plant.dxx
+    np.testing.assert_allclose(true_dxx[result.time >= 0.09], 1.1 * dxx)
+    np.testing.assert_allclose(true_dxx[result.time < 0.09], dxx)
