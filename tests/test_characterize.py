@@ -282,6 +282,22 @@ def test_bad_scenario_override_writes_nothing(tmp_path, tiny_plan):
     assert not out.exists()
 
 
+def test_unreachable_scheduler_leaves_no_folder(tmp_path, tiny_plan):
+    out = tmp_path / "out"
+    res = gyro(
+        "characterize",
+        CONFIGS / "paper.yaml",
+        "--plan",
+        tiny_plan,
+        "-o",
+        out,
+        "--scheduler",
+        "tcp://127.0.0.1:1",
+    )
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    assert not out.exists()
+
+
 def test_bisection_brackets_a_known_limit():
     from gyrocli.bench import rate_limit as RL
     from gyrocli.bench.plan import RateLimitTest

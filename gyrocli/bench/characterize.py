@@ -16,7 +16,9 @@ Every run goes through :func:`gyrocli.batch.sweep.run_sweep`, so local processes
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,7 +27,7 @@ import yaml
 
 from ..batch.spec import load_sweep
 from ..batch.sweep import run_sweep
-from ..scenario import load_scenario
+from ..scenario import ScenarioError, load_scenario
 from ..storage.atomic import make_folder, write_text
 from . import rate_limit as RL
 from . import series as S
@@ -111,18 +113,19 @@ def characterize(
     ch = Characterization(
         str(raw.get("name", "scenario")), yaml.safe_dump(raw, sort_keys=False), plan, t0, raw
     )
-    if runs:
-        sweep_file = _write_inputs(out, raw, plan, runs)
-        sweep = load_sweep(sweep_file, allow_large=allow_large)
-        result = run_sweep(
-            sweep, out / "series", workers, scheduler, resume, _tick(on_progress, "test series")
-        )
-        records = _records(result, sweep, out / "series", runs)
-        ch.executor, ch.runs = result.summary["executor"], len(result.runs)
-        _read_series(ch, records)
-    else:
-        make_folder(out)
-        write_text(out / "scenario.yaml", ch.scenario_yaml)
+    with _removed_on_bad_input(out):
+        if runs:
+            sweep_file = _write_inputs(out, raw, plan, runs)
+            sweep = load_sweep(sweep_file, allow_large=allow_large)
+            result = run_sweep(
+                sweep, out / "series", workers, scheduler, resume, _tick(on_progress, "test series")
+            )
+            records = _records(result, sweep, out / "series", runs)
+            ch.executor, ch.runs = result.summary["executor"], len(result.runs)
+            _read_series(ch, records)
+        else:
+            make_folder(out)
+            write_text(out / "scenario.yaml", ch.scenario_yaml)
     if plan.rate_limit.enabled:
         ch.results["rate_limit"] = _rate_limit(
             ch, raw, plan, t0, out, (workers, scheduler, resume, allow_large), on_progress
@@ -149,6 +152,19 @@ def _read_series(ch: Characterization, records: list[S.Record]) -> None:
             ch.results["noise"] = S.noise_result(zero, float(ch.scenario["angle"]["cutoff_hz"]))
         if ch.plan.turn_on.enabled:
             ch.results["turn_on"] = S.turn_on_result(zero, ch.plan)
+
+
+@contextmanager
+def _removed_on_bad_input(out: Path):
+    """A folder this call creates is removed again if the plan's sweep refuses to start (too
+    large, a scheduler that cannot be reached): bad input leaves nothing behind."""
+    created = not out.exists()
+    try:
+        yield
+    except ScenarioError:
+        if created and out.is_dir() and not any(out.glob("series/runs/*.h5")):
+            shutil.rmtree(out, ignore_errors=True)
+        raise
 
 
 def _tick(on_progress: Progress | None, stage: str):
