@@ -20,8 +20,9 @@ rate_limit:              # largest constant rate the loop holds
   enabled: true
   low_dps: 100.0
   high_dps: 1.0e6
-  rounds: 5
-  probes: 2              # rates per sign and round, log-spaced inside the bracket
+  scan_points: 9          # first round: rates per sign, log-spaced, ends included
+  rounds: 5              # the scan included
+  probes: 2              # later rounds: rates per sign, log-spaced inside the bracket
   window_s: 0.2          # s
   error_bound_deg: 10.0  # held: run ok and angle_error_max_deg within this
 transfer:                # gain and phase of the output angle against the table angle

@@ -16,6 +16,7 @@ drift:
 rate_limit:
   low_dps: 100.0
   high_dps: 1.0e6
+  scan_points: 5         # first round: rates per sign, log-spaced, ends included
   rounds: 3
   probes: 1             # per sign and round
   window_s: 0.1

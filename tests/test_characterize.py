@@ -309,7 +309,21 @@ def test_bisection_brackets_a_known_limit():
         for r in b.candidates(test, k == 0):
             b.results[r] = r <= limit
     assert b.held <= limit < b.lost
-    assert b.lost / b.held < 1.02  # (1e4)^(1/3^6): 1.3 % after six rounds of two probes
+    assert b.lost / b.held < 1.01  # a half-decade scan, then five rounds of two probes: 0.5 %
+
+
+def test_a_band_of_lost_rates_is_caught_by_the_scan():
+    from gyrocli.bench import rate_limit as RL
+    from gyrocli.bench.plan import RateLimitTest
+
+    test = RateLimitTest(low_dps=10.0, high_dps=1.0e5, rounds=4, probes=2)
+    b = RL.Bracket({})
+    for k in range(test.rounds):
+        for r in b.candidates(test, k == 0):
+            b.results[r] = not 1234.0 < r < 5000.0  # held again above the band
+    assert b.held <= 1234.0 < b.lost
+    summary = RL.summary({"+": b, "-": b}, [], test)
+    assert summary["limit_dps"] == b.held and summary["per_sign"]["+"]["held_above_loss_dps"]
     above = RL.Bracket({r: True for r in (10.0, 1.0e5)})
     assert above.lost is None and above.candidates(test, False) == []
 

@@ -63,7 +63,9 @@ def _range_note(signs) -> str:
         return "; lost already at the lowest rate tried: the limit is below the range"
     if any(s["above_range"] for s in signs):
         return "; held up to the highest rate tried: the limit is at least this"
-    return f"; lost at {min(s['lost_dps'] for s in signs):g} deg/s"
+    note = f"; lost at {min(s['lost_dps'] for s in signs):g} deg/s"
+    again = sorted(r for s in signs for r in s.get("held_above_loss_dps", []))
+    return note + (f", held again at {again[0]:g} deg/s (a band of rates lost)" if again else "")
 
 
 def _conditions(series: str, p: Plan, result: dict, key: str) -> str:
@@ -73,8 +75,9 @@ def _conditions(series: str, p: Plan, result: dict, key: str) -> str:
     if series == "rate_limit":
         t = p.rate_limit
         return (
-            f"bisection over {t.low_dps:g}-{t.high_dps:g} deg/s, {t.rounds} rounds; held: run ok and angle "
-            f"error within {t.error_bound_deg:g} deg" + _range_note(result["per_sign"].values())
+            f"scan of {t.scan_points} rates over {t.low_dps:g}-{t.high_dps:g} deg/s, then bisection, "
+            f"{t.rounds} rounds in all; held: run ok and angle error within {t.error_bound_deg:g} deg"
+            + _range_note(result["per_sign"].values())
         )
     if series == "scale_factor":
         return f"constant rates {_rates(p.scale_factor.rates_dps)}, >= {p.scale_factor.turns:g} turn each"

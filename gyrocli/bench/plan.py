@@ -52,9 +52,12 @@ class RateLimitTest(_Series):
         100.0, description="bisection's lower end: a rate the loop is expected to hold (deg/s)"
     )
     high_dps: Positive = Field(1.0e6, description="its upper end: a rate it is expected to lose (deg/s)")
-    rounds: Annotated[int, Field(ge=1, le=20)] = Field(5, description="bisection rounds")
+    scan_points: Annotated[int, Field(ge=2, le=64)] = Field(
+        9, description="first round: rates per sign, log-spaced over low_dps-high_dps, ends included"
+    )
+    rounds: Annotated[int, Field(ge=1, le=20)] = Field(5, description="rounds, the scan included")
     probes: Annotated[int, Field(ge=1, le=16)] = Field(
-        2, description="rates tried at once in each round, per sign (log-spaced inside the bracket)"
+        2, description="rates tried at once in each later round, per sign (log-spaced inside the bracket)"
     )
     window_s: Positive = Field(0.2, description="scored window of each probe, after the settling time (s)")
     error_bound_deg: Positive = Field(

@@ -1,10 +1,11 @@
 """The input-rate limit: the largest constant rate the loop holds, by bisection on the rate.
 
 A rate is held when the run ends ok and its ``angle_error_max_deg`` is within the plan's
-bound. Each round tries ``probes`` rates per sign at once (log-spaced inside the current
-bracket, so the round's runs go to the workers together); the bracket narrows to the
-interval between the highest rate held and the lowest lost. The first round also tries
-both ends, so a limit outside the plan's range is reported as such, never guessed.
+bound. The first round scans the plan's range (``scan_points`` rates per sign, log-spaced,
+both ends included), so a limit outside the range is reported as such, never guessed, and a
+loop that loses a band of rates and holds again above it is caught: the limit is the lowest
+rate lost. Each later round tries ``probes`` rates per sign at once, log-spaced inside the
+bracket between the highest rate held below that loss and the loss itself.
 """
 
 from __future__ import annotations
@@ -36,7 +37,11 @@ class Bracket:
     def candidates(self, test: RateLimitTest, first: bool) -> list[float]:
         """The rates to try in the next round."""
         if first:
-            return [test.low_dps, *_log_spaced(test.low_dps, test.high_dps, test.probes), test.high_dps]
+            return [
+                test.low_dps,
+                *_log_spaced(test.low_dps, test.high_dps, test.scan_points - 2),
+                test.high_dps,
+            ]
         if self.held is None or self.lost is None:
             return []  # the limit is outside the range: nothing left to narrow
         return _log_spaced(self.held, self.lost, test.probes)
@@ -64,6 +69,10 @@ def summary(brackets: dict[str, Bracket], tried: list[dict], test: RateLimitTest
             "below_range": b.held is None,
             "above_range": b.lost is None,
         }
+    for sign, b in brackets.items():
+        lost = b.lost
+        above = sorted(r for r, ok in b.results.items() if ok and lost is not None and r > lost)
+        per_sign[sign]["held_above_loss_dps"] = above  # a band lost, then held again
     helds = [b.held for b in brackets.values()]
     return {
         "limit_dps": min(helds) if all(h is not None for h in helds) else None,
