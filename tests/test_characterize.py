@@ -198,6 +198,11 @@ def tiny_plan(tmp_path_factory) -> Path:
     return path
 
 
+def characterize_tiny(plan_file: Path, out: Path, *extra):
+    """``gyro characterize`` of the paper's scenario with the tiny plan."""
+    return gyro("characterize", CONFIGS / "paper.yaml", "--plan", plan_file, "-o", out, *extra)
+
+
 def gyro(*args: str):
     from typer.testing import CliRunner
 
@@ -209,7 +214,7 @@ def gyro(*args: str):
 @pytest.fixture(scope="module")
 def tiny_sheet(tiny_plan, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("sheet") / "paper"
-    res = gyro("characterize", CONFIGS / "paper.yaml", "--plan", tiny_plan, "-o", out, "-j", "2")
+    res = characterize_tiny(tiny_plan, out, "-j", "2")
     assert res.exit_code == 0, res.output
     return out
 
@@ -233,9 +238,7 @@ def test_resume_reuses_every_run(tiny_sheet, tiny_plan):
     before = json.loads((tiny_sheet / "datasheet.json").read_text())
     runs = sorted(tiny_sheet.glob("**/runs/*.h5"))
     stamps = [p.stat().st_mtime_ns for p in runs]
-    res = gyro(
-        "characterize", CONFIGS / "paper.yaml", "--plan", tiny_plan, "-o", tiny_sheet, "--resume", "--json"
-    )
+    res = characterize_tiny(tiny_plan, tiny_sheet, "--resume", "--json")
     assert res.exit_code == 0, res.output
     assert json.loads(res.stdout)["metrics"] == before["metrics"]
     assert [p.stat().st_mtime_ns for p in runs] == stamps  # not one run redone
@@ -245,9 +248,7 @@ def test_compare_reads_two_datasheets(tiny_sheet, tiny_plan, tmp_path):
     same = gyro("compare", tiny_sheet, tiny_sheet / "datasheet.json")
     assert same.exit_code == 0, same.output
     other = tmp_path / "noisy"
-    res = gyro(
-        "characterize", CONFIGS / "paper.yaml", "--plan", tiny_plan, "-o", other, "-s", "noise.sigma=4e-5"
-    )
+    res = characterize_tiny(tiny_plan, other, "-s", "noise.sigma=4e-5")
     assert res.exit_code == 0, res.output
     diff = gyro("compare", tiny_sheet, other, "--json")
     assert diff.exit_code == 1
@@ -268,7 +269,7 @@ def test_bad_plan_is_one_line_and_writes_nothing(tmp_path, plan_text, expected):
     plan_file = tmp_path / "bad.yaml"
     plan_file.write_text(plan_text)
     out = tmp_path / "out"
-    res = gyro("characterize", CONFIGS / "paper.yaml", "--plan", plan_file, "-o", out)
+    res = characterize_tiny(plan_file, out)
     assert res.exit_code == 2
     lines = res.output.strip().splitlines()
     assert len(lines) == 1 and str(plan_file) in lines[0] and expected in lines[0], res.output
@@ -277,23 +278,14 @@ def test_bad_plan_is_one_line_and_writes_nothing(tmp_path, plan_text, expected):
 
 def test_bad_scenario_override_writes_nothing(tmp_path, tiny_plan):
     out = tmp_path / "out"
-    res = gyro("characterize", CONFIGS / "paper.yaml", "--plan", tiny_plan, "-o", out, "-s", "plant.m=-1")
+    res = characterize_tiny(tiny_plan, out, "-s", "plant.m=-1")
     assert res.exit_code == 2 and "plant.m" in res.output and len(res.output.strip().splitlines()) == 1
     assert not out.exists()
 
 
 def test_unreachable_scheduler_leaves_no_folder(tmp_path, tiny_plan):
     out = tmp_path / "out"
-    res = gyro(
-        "characterize",
-        CONFIGS / "paper.yaml",
-        "--plan",
-        tiny_plan,
-        "-o",
-        out,
-        "--scheduler",
-        "tcp://127.0.0.1:1",
-    )
+    res = characterize_tiny(tiny_plan, out, "--scheduler", "tcp://127.0.0.1:1")
     assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
     assert not out.exists()
 
@@ -333,16 +325,7 @@ def test_a_dask_scheduler_gives_the_same_datasheet(tiny_sheet, tiny_plan, tmp_pa
 
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         out = tmp_path / "dask"
-        res = gyro(
-            "characterize",
-            CONFIGS / "paper.yaml",
-            "--plan",
-            tiny_plan,
-            "-o",
-            out,
-            "--scheduler",
-            cluster.scheduler_address,
-        )
+        res = characterize_tiny(tiny_plan, out, "--scheduler", cluster.scheduler_address)
     assert res.exit_code == 0, res.output
     dask = json.loads((out / "datasheet.json").read_text())
     local = json.loads((tiny_sheet / "datasheet.json").read_text())

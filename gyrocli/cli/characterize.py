@@ -18,7 +18,18 @@ from typing import Annotated
 
 import typer
 
-from .common import EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_TERMINATED, Terminated, sigterm_as_interrupt
+from .common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    AllowDivergedOption,
+    AllowLargeOption,
+    ResumeOption,
+    SchedulerOption,
+    Terminated,
+    WorkersOption,
+    sigterm_as_interrupt,
+)
 
 EXIT_RUN_FAILED = 1
 
@@ -47,24 +58,11 @@ def characterize(
             "--set", "-s", metavar="KEY=VALUE", help="Override a scenario key: dotted.key=value (YAML)."
         ),
     ] = [],  # noqa: B006 - typer reads the default, never mutates it
-    workers: Annotated[
-        int | None, typer.Option("--workers", "-j", min=1, help="Worker processes (default: one per core).")
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler", help="Dask: 'local' starts a LocalCluster; an address uses a running scheduler."
-        ),
-    ] = None,
-    resume: Annotated[
-        bool, typer.Option("--resume", help="Reuse the runs already complete in the output folder.")
-    ] = False,
-    allow_diverged: Annotated[
-        bool, typer.Option("--allow-diverged", help="Exit 0 even when a test run diverged (it is marked).")
-    ] = False,
-    allow_large: Annotated[
-        bool, typer.Option("--allow-large", help="Run even if a series' estimate is beyond 1 h or 4 GB.")
-    ] = False,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    resume: ResumeOption = False,
+    allow_diverged: AllowDivergedOption = False,
+    allow_large: AllowLargeOption = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the datasheet as JSON on stdout.")] = False,
 ) -> None:
     """Characterize a gyroscope: scale factor, drift, rate limit, bandwidth, noise and turn-on.

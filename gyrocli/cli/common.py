@@ -6,6 +6,7 @@ import inspect
 import signal
 import sys
 from contextlib import contextmanager
+from typing import Annotated
 
 import typer
 from rich.console import Console
@@ -81,3 +82,37 @@ def sigterm_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+# Options of the commands that run many runs (gyro sweep, gyro characterize): one definition.
+WorkersOption = Annotated[
+    int | None,
+    typer.Option(
+        "--workers",
+        "-j",
+        min=1,
+        help="Worker processes (default: one per core). With --scheduler local: the LocalCluster's workers.",
+    ),
+]
+SchedulerOption = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        help="Dask: 'local' starts a LocalCluster; an address (tcp://host:8786) uses a running scheduler.",
+    ),
+]
+ResumeOption = Annotated[
+    bool,
+    typer.Option("--resume", help="Skip runs whose complete, checksum-verified file is in the folder."),
+]
+AllowDivergedOption = Annotated[
+    bool, typer.Option("--allow-diverged", help="Exit 0 even when runs diverged (they stay recorded).")
+]
+AllowLargeOption = Annotated[
+    bool,
+    typer.Option(
+        "--allow-large",
+        help="Run even if the estimate (runs x each run's time; workers x a run's memory) "
+        "is beyond 1 h or 4 GB.",
+    ),
+]

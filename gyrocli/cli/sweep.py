@@ -22,7 +22,18 @@ from typing import Annotated
 
 import typer
 
-from .common import EXIT_DIVERGED, EXIT_INTERRUPTED, EXIT_TERMINATED, Terminated, sigterm_as_interrupt
+from .common import (
+    EXIT_DIVERGED,
+    EXIT_INTERRUPTED,
+    EXIT_TERMINATED,
+    AllowDivergedOption,
+    AllowLargeOption,
+    ResumeOption,
+    SchedulerOption,
+    Terminated,
+    WorkersOption,
+    sigterm_as_interrupt,
+)
 
 EXIT_RUN_FAILED = 1
 # The last paragraph of each --help (\b: click keeps the lines as written).
@@ -77,42 +88,14 @@ def sweep(
         bool | None,
         typer.Option("--traces/--no-traces", help="Store every run's traces (default: the file's; off)."),
     ] = None,
-    workers: Annotated[
-        int | None,
-        typer.Option(
-            "--workers",
-            "-j",
-            min=1,
-            help="Worker processes (default: one per core). With --scheduler local: "
-            "the LocalCluster's workers.",
-        ),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            help="Dask: 'local' starts a LocalCluster; an address "
-            "(tcp://host:8786) uses a running scheduler.",
-        ),
-    ] = None,
-    resume: Annotated[
-        bool,
-        typer.Option("--resume", help="Skip runs whose complete, checksum-verified file is in the folder."),
-    ] = False,
-    allow_diverged: Annotated[
-        bool, typer.Option("--allow-diverged", help="Exit 0 even when runs diverged (they stay recorded).")
-    ] = False,
+    workers: WorkersOption = None,
+    scheduler: SchedulerOption = None,
+    resume: ResumeOption = False,
+    allow_diverged: AllowDivergedOption = False,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print runs and summary as one JSON object on stdout.")
     ] = False,
-    allow_large: Annotated[
-        bool,
-        typer.Option(
-            "--allow-large",
-            help="Run even if the estimate (runs x each run's time; workers x a run's memory) "
-            "is beyond 1 h or 4 GB.",
-        ),
-    ] = False,
+    allow_large: AllowLargeOption = False,
 ) -> None:
     """Run a sweep: a grid and/or Monte Carlo over seeds, one HDF5 file per run.
 

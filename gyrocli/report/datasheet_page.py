@@ -16,6 +16,16 @@ from .html import html_figure, html_page, html_table
 from .style import ERR_COLOR, EST_COLOR, TRUE_COLOR, grid, new_figure, png_bytes
 
 
+def _labelled(fig, ax, xlabel: str, ylabel: str, title: str):
+    """The axes' labels, title, legend and grid every datasheet figure has; the figure."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(True, which="both", alpha=0.3)
+    return fig
+
+
 def scale_factor_figure(sf: dict):
     fig = new_figure("ds_scale_factor")
     ax = grid(fig, "ds_scale_factor")
@@ -27,12 +37,13 @@ def scale_factor_figure(sf: dict):
     ax.axhline(
         sf["scale_factor_error_ppm"], color="0.4", ls="--", lw=1, label="least-squares scale factor error"
     )
-    ax.set_xlabel("|input rate| (deg/s)")
-    ax.set_ylabel("scale factor error (ppm)")
-    ax.set_title("Scale factor error against rate (output angle / table angle - 1)")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    return fig
+    return _labelled(
+        fig,
+        ax,
+        "|input rate| (deg/s)",
+        "scale factor error (ppm)",
+        "Scale factor error against rate (output angle / table angle - 1)",
+    )
 
 
 def drift_figure(d: dict):
@@ -58,13 +69,10 @@ def drift_figure(d: dict):
         lw=2,
         label="fit: B0 + 2 theta + 4 theta harmonics",
     )
-    ax.set_xlabel("pattern angle theta (deg, case frame)")
-    ax.set_ylabel("drift (deg/h)")
     ax.set_xlim(0, 180)
-    ax.set_title("Drift against the pattern angle")
-    ax.legend(fontsize=8)
-    ax.grid(True, alpha=0.3)
-    return fig
+    return _labelled(
+        fig, ax, "pattern angle theta (deg, case frame)", "drift (deg/h)", "Drift against the pattern angle"
+    )
 
 
 def bode_figure(t: dict):
@@ -114,12 +122,7 @@ def allan_figure(n: dict):
         ax.axhline(
             0.664 * bi, color=ERR_COLOR, ls=":", lw=1, label=f"slope 0: bias instability {bi:.3g} deg/h"
         )
-    ax.set_xlabel("tau (s)")
-    ax.set_ylabel("Allan deviation (deg/h)")
-    ax.set_title("Allan deviation at zero rate")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
-    return fig
+    return _labelled(fig, ax, "tau (s)", "Allan deviation (deg/h)", "Allan deviation at zero rate")
 
 
 CAPTIONS = {
