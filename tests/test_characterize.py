@@ -323,7 +323,7 @@ def test_a_band_of_lost_rates_is_caught_by_the_scan():
 def test_a_dask_scheduler_gives_the_same_datasheet(tiny_sheet, tiny_plan, tmp_path):
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0") as cluster:
         out = tmp_path / "dask"
         res = characterize_tiny(tiny_plan, out, "--scheduler", cluster.scheduler_address)
     assert res.exit_code == 0, res.output

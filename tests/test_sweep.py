@@ -287,7 +287,7 @@ def test_identical_runs_are_not_merged_by_a_dask_scheduler_at_an_address(tmp_pat
     # Two grid points that resolve to the same scenario and seed: two tasks, two files.
     sw = load_sweep(write_sweep(tmp_path, grid={"noise.sigma": [2e-5, 2e-5]}))
     with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=2, processes=True, dashboard_address=None
+        n_workers=1, threads_per_worker=2, processes=True, dashboard_address=":0"
     ) as cluster:
         res = run_sweep(sw, tmp_path / "out", scheduler=cluster.scheduler_address)
     assert res.summary["executor"] == f"dask:{cluster.scheduler_address}"
