@@ -331,3 +331,18 @@ def test_a_dask_scheduler_gives_the_same_datasheet(tiny_sheet, tiny_plan, tmp_pa
     local = json.loads((tiny_sheet / "datasheet.json").read_text())
     assert dask["metrics"] == local["metrics"]  # bit for bit: each run's noise is its own seed's
     assert dask["executor"] == f"dask:{cluster.scheduler_address}" and dask["runs"] == local["runs"]
+
+
+def test_drift_causes_come_from_the_exact_split(tmp_path):
+    """The paper's method splits its angle error exactly by cause; with the true parameters in
+    the controller the parameter term is zero, so it carries no drift, and the split's terms
+    are fitted by the same least squares as the total, term by term."""
+    p = plan(settle_s=0.05, drift={"rates_dps": [3000.0], "turns": 2.0, "decimate": 20})
+    ch = characterize(
+        CONFIGS / "paper.yaml", p, tmp_path, {"controller.use_true_parameters": True}, workers=2
+    )
+    causes = {c["term"]: c for c in ch.results["drift"]["causes"]}
+    assert causes["parameters"]["a2_dph"] == 0.0 and causes["parameters"]["b0_dph"] == 0.0
+    assert max(c["a2_dph"] for c in causes.values()) > 0.0
+    a2 = [c["a2_dph"] for c in ch.results["drift"]["causes"]]
+    assert a2 == sorted(a2, reverse=True)

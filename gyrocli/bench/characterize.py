@@ -109,7 +109,10 @@ def characterize(
     out = Path(out)
     raw, t0 = base_scenario(Path(scenario_path), plan, overrides)
     fs = float(raw["simulation"]["sample_rate"])
-    runs = S.probes(plan, t0, fs)
+    # The exact split of the angle error by cause is the paper's observer family's (it reruns
+    # the scenario with the true parameters in the controller).
+    attribute = raw["controller"]["kind"] == "adaptive" and raw["observer"]["kind"] == "lyapunov"
+    runs = S.probes(plan, t0, fs, attribute)
     ch = Characterization(
         str(raw.get("name", "scenario")), yaml.safe_dump(raw, sort_keys=False), plan, t0, raw
     )

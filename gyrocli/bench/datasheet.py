@@ -81,6 +81,12 @@ def _conditions(series: str, p: Plan, result: dict, key: str) -> str:
         )
     if series == "scale_factor":
         return f"constant rates {_rates(p.scale_factor.rates_dps)}, >= {p.scale_factor.turns:g} turn each"
+    if key == "drift_2theta_dph" and result.get("causes"):
+        top = result["causes"][0]
+        return (
+            f"constant rates {_rates(p.drift.rates_dps)}, {p.drift.turns:g} turns each; largest share by the "
+            f"error's exact split: {top['term'].replace('_', ' ')} ({top['a2_dph']:.3g} deg/h)"
+        )
     if key.startswith("drift_2theta_damping"):
         return "averaged equations on the true damping: 1/2 (1/tau_1 - 1/tau_2) sin 2(theta - theta_tau)"
     if series == "drift":

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis import bench as A
+from ..analysis.attribution import TERMS as ATTRIBUTION_TERMS
 from ..storage.runfile import read_run
 from .plan import Plan
 
@@ -77,9 +78,10 @@ def constant_rate_probe(
     return Probe(series, name, rate, rate_block(t0, rate), start + window, (start, start + window), decimate)
 
 
-def probes(plan: Plan, t0: float, fs: float) -> list[Probe]:
+def probes(plan: Plan, t0: float, fs: float, attribute: bool = False) -> list[Probe]:
     """Every run of the plan's sweep at sample rate ``fs`` (the rate limit's rounds are sweeps
-    of their own)."""
+    of their own). ``attribute``: the drift runs split their angle error by cause
+    (``metrics.attribution``, the paper's observer family only)."""
     out: list[Probe] = []
     sf, dr, tf, nz = plan.scale_factor, plan.drift, plan.transfer, plan.noise
     if sf.enabled:
@@ -91,9 +93,10 @@ def probes(plan: Plan, t0: float, fs: float) -> list[Probe]:
     if dr.enabled:
         for r in _signed(dr.rates_dps):
             window = dr.turns * 360.0 / abs(r)
-            out.append(
-                constant_rate_probe("drift", f"drift{r:+g}", r, t0, plan.settle_s, window, dr.decimate)
-            )
+            probe = constant_rate_probe("drift", f"drift{r:+g}", r, t0, plan.settle_s, window, dr.decimate)
+            if attribute:
+                probe.extra["metrics.attribution"] = True
+            out.append(probe)
     if tf.enabled:
         for f in sorted(tf.frequencies_hz):
             out.append(_transfer_probe(plan, t0, f, fs))
@@ -162,16 +165,16 @@ class Record:
     file: Path | None
     error: str | None = None
 
-    def window_traces(self, whole: bool = False) -> dict[str, np.ndarray]:
+    def window_traces(self, whole: bool = False, signals: tuple[str, ...] = ANGLE_SIGNALS) -> dict:
         """time and the angle signals (deg) over the probe's window (or the whole run)."""
-        run = read_run(self.file, ANGLE_SIGNALS)
+        run = read_run(self.file, signals)
         t = run.time
         keep = (
             slice(None)
             if whole
             else (t >= self.probe.window[0] - 1e-12) & (t <= self.probe.window[1] + 1e-12)
         )
-        return {"time": t[keep], **{k: run.traces[k][keep] for k in ANGLE_SIGNALS}, "extras": run.extras}
+        return {"time": t[keep], **{k: run.traces[k][keep] for k in signals}, "extras": run.extras}
 
     @property
     def ok(self) -> bool:
@@ -228,7 +231,9 @@ def drift_result(records: list[Record], plant: dict | None = None) -> dict:
     fit = A.drift_harmonics(runs)
     grid = np.linspace(0.0, 180.0, 181)
     points = _drift_points(curves)
+    causes = drift_causes(ok) if ok[0].probe.extra.get("metrics.attribution") else None
     return fit.to_dict() | {
+        "causes": causes,
         "curve_pattern_deg": grid.tolist(),
         "curve_dph": A.drift_curve(fit, grid).tolist(),
         "points": points,
@@ -236,6 +241,33 @@ def drift_result(records: list[Record], plant: dict | None = None) -> dict:
         "uncompensated_damping": damping_drift(plant) if plant else None,
         "failed": failures(records),
     }
+
+
+def drift_causes(records: list[Record]) -> list[dict]:
+    """The drift fit of each part of the angle error's exact split (``metrics.attribution``:
+    parameter errors, state-estimate errors, excitation, readout, filter, rest), largest 2 theta
+    term first: which cause turns the pattern, and how much of each harmonic it carries."""
+    signals = (*ANGLE_SIGNALS, *(f"angle_error_{term}" for term in ATTRIBUTION_TERMS))
+    traces = [r.window_traces(signals=signals) for r in records]
+    out = []
+    for term in ATTRIBUTION_TERMS:
+        runs = []
+        for tr in traces:
+            part = tr[f"angle_error_{term}"]
+            keep = np.isfinite(part)  # the split starts where the angle window opens
+            runs.append((tr["time"][keep], part[keep], tr["angle_true"][keep], tr["phi"][keep]))
+        if all(r[0].size >= 3 for r in runs):
+            fit = A.drift_harmonics(runs)
+            out.append(
+                {
+                    "term": term,
+                    "b0_dph": fit.b0_dph,
+                    "a2_dph": fit.a2_dph,
+                    "th2_deg": fit.th2_deg,
+                    "a4_dph": fit.a4_dph,
+                }
+            )
+    return sorted(out, key=lambda c: -c["a2_dph"])
 
 
 def _drift_points(curves: list[dict], per_run: int = 90) -> list[dict]:
