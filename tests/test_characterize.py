@@ -335,8 +335,8 @@ def test_a_dask_scheduler_gives_the_same_datasheet(tiny_sheet, tiny_plan, tmp_pa
 
 def test_drift_causes_come_from_the_exact_split(tmp_path):
     """The paper's method splits its angle error exactly by cause; with the true parameters in
-    the controller the parameter term is zero, so it carries no drift, and the split's terms
-    are fitted by the same least squares as the total, term by term."""
+    the controller the parameter term is zero, so it carries no drift, while other terms do;
+    the causes are listed largest 2 theta term first."""
     p = plan(settle_s=0.05, drift={"rates_dps": [3000.0], "turns": 2.0, "decimate": 20})
     ch = characterize(
         CONFIGS / "paper.yaml", p, tmp_path, {"controller.use_true_parameters": True}, workers=2
