@@ -12,9 +12,15 @@ contract_pxi = custom_target('contract.pxi',
   depend_files: files('gyrocli/kernel/contract.py'),
   command: [py, files('gyrocli/kernel/contract.py'), '@INPUT@', '@OUTPUT@'])
 
+# Bit-identical runs, alone or in a batch, on any x86-64: no FMA contraction, no reassociation
+# (never -ffast-math), transcendental functions from libm one value at a time. Without trapping
+# math the compiler may compute both sides of a choice and select, which keeps the loops over a
+# batch's runs vectorisable; it changes no result.
+kernel_c_args = ['-O3', '-ffp-contract=off', '-fno-trapping-math']
+
 py.extension_module('_core',
   'gyrocli/kernel/_core.pyx', contract_pxi,
-  c_args: ['-O3'],
+  c_args: kernel_c_args,
   include_directories: include_directories('gyrocli/kernel'),
   cython_args: ['-3', '-I', meson.current_build_dir()],
   install: true,

@@ -69,22 +69,105 @@ def execute(task: dict) -> dict:
         and ``task_seconds`` (validation, simulation and file).
     """
     from ..pipeline.simulate import run
-    from ..storage.runfile import write_run
 
     t0 = time.perf_counter()
-    parent = task.get("parent")
     try:
-        sc = build_scenario(task["scenario"], task["path"])
-        result = run(sc)
-        write_run(
-            task["path"], result, commit_check=None if parent is None else lambda: _check_parent(parent)
-        )
-        out = {"status": result.status, "metrics": result.metrics, "error": None}
+        out = _written(task, run(build_scenario(task["scenario"], task["path"])))
     except SweepGone:
         os._exit(1)
     except Exception as exc:  # noqa: BLE001 - one broken run is recorded, not fatal
-        out = {"status": "error", "metrics": None, "error": _one_line(f"{type(exc).__name__}: {exc}")}
+        out = _error(exc)
     return {"index": task["index"], **out, "task_seconds": time.perf_counter() - t0}
+
+
+def execute_batch(tasks: list[dict]) -> list[dict]:
+    """Run sweep tasks together, in one process: those of one structure are simulated in
+    lockstep (:func:`run_together`), then each run's file is written. Each record is what
+    :func:`execute` gives for the task alone, bit for bit (``task_seconds`` is the run's
+    share of the batch's time).
+
+    A task whose scenario is refused at validation is recorded as an error and the others go
+    on; if a run refuses its scenario later (a consumer's ScenarioError), every task of the
+    batch runs alone, so that the error is that run's own.
+    """
+    if len(tasks) == 1:
+        return [execute(tasks[0])]
+    t0 = time.perf_counter()
+    outs: dict[int, dict] = {}
+    ready = []
+    for task in tasks:
+        try:
+            ready.append((task, build_scenario(task["scenario"], task["path"])))
+        except Exception as exc:  # noqa: BLE001 - one broken run is recorded, not fatal
+            outs[task["index"]] = _error(exc)
+    try:
+        results = run_together([sc for _, sc in ready])
+    except Exception:  # noqa: BLE001 - found out run by run below
+        return [execute(task) for task in tasks]
+    for (task, _), result in zip(ready, results):
+        try:
+            outs[task["index"]] = _written(task, result)
+        except SweepGone:
+            os._exit(1)
+        except Exception as exc:  # noqa: BLE001 - one broken run is recorded, not fatal
+            outs[task["index"]] = _error(exc)
+    share = (time.perf_counter() - t0) / len(tasks)
+    return [{"index": task["index"], **outs[task["index"]], "task_seconds": share} for task in tasks]
+
+
+def run_together(scenarios: list) -> list:
+    """Simulate scenarios, those of one structure together (``chunks.drive_together``: each
+    kernel call steps them side by side), and return what ``simulate.run`` returns for each,
+    bit for bit (``wall_seconds`` and ``kernel_seconds`` are each run's share of its group's).
+
+    Runs of another control method, of the EKF observer, or of a structure of their own run
+    as ``simulate.run`` does. A consumer that cannot score its scenario raises ScenarioError.
+    """
+    from ..pipeline.chunks import Kernel, RunContext, drive_together, lockstep_key, start
+    from ..pipeline.simulate import KIND_RUNNERS, consumers_for, gather, run
+
+    results: list = [None] * len(scenarios)
+    groups: dict[tuple, list[int]] = {}
+    started = {}
+    for i, sc in enumerate(scenarios):
+        if sc.controller.kind in KIND_RUNNERS:
+            results[i] = run(sc)
+            continue
+        context = RunContext(sc, Kernel(sc, None))
+        consumers = consumers_for(sc)
+        start(context, consumers)
+        started[i] = (context, consumers)
+        groups.setdefault(lockstep_key(context) or ("alone", i), []).append(i)
+    for members in groups.values():
+        wall0 = time.perf_counter()
+        contexts, consumers = zip(*(started[i] for i in members))
+        ends = drive_together(contexts, consumers)
+        done = [gather(c, list(cons), end) for c, cons, end in zip(contexts, consumers, ends)]
+        share = (time.perf_counter() - wall0) / len(members)
+        for i, result in zip(members, done):
+            result.metrics["wall_seconds"] = share
+            results[i] = result
+    return results
+
+
+def batches(tasks: list[dict], size: int, workers: int) -> list[list[dict]]:
+    """Consecutive tasks in groups of at most ``size`` (a sweep lists a point's seeds side by
+    side, so a group is mostly of one structure), small enough that every worker gets some."""
+    size = max(1, min(size, math.ceil(len(tasks) / max(workers, 1))))
+    return [tasks[i : i + size] for i in range(0, len(tasks), size)]
+
+
+def _written(task: dict, result) -> dict:
+    """Write a task's run file; its record's status, metrics and error."""
+    from ..storage.runfile import write_run
+
+    parent = task.get("parent")
+    write_run(task["path"], result, commit_check=None if parent is None else lambda: _check_parent(parent))
+    return {"status": result.status, "metrics": result.metrics, "error": None}
+
+
+def _error(exc: Exception) -> dict:
+    return {"status": "error", "metrics": None, "error": _one_line(f"{type(exc).__name__}: {exc}")}
 
 
 def _check_parent(pid: int) -> None:
@@ -144,8 +227,9 @@ def _context():
     return multiprocessing.get_context("spawn")
 
 
-def process_pool(tasks: list[dict], workers: int) -> Iterator[dict]:
-    """Run tasks on local worker processes, yielding each result as it finishes.
+def process_pool(tasks: list[dict], workers: int, batch: int = 1) -> Iterator[dict]:
+    """Run tasks on local worker processes, ``batch`` at a time per worker
+    (:func:`execute_batch`), yielding each result as its batch finishes.
 
     A pool broken by a dead worker is replaced and the unfinished tasks rerun (at most
     ``MAX_POOL_RESTARTS`` times); what is left is yielded as ``"not-run"``.
@@ -153,7 +237,7 @@ def process_pool(tasks: list[dict], workers: int) -> Iterator[dict]:
     pending = [{**task, "parent": os.getpid()} for task in tasks]
     for attempt in range(MAX_POOL_RESTARTS + 1):
         broken: list[dict] = []
-        yield from _one_pool(pending, workers, broken)
+        yield from _one_pool(pending, workers, batch, broken)
         if not broken:
             return
         pending = broken
@@ -162,7 +246,7 @@ def process_pool(tasks: list[dict], workers: int) -> Iterator[dict]:
                 yield _lost(task["index"], "a worker process died; run gyro sweep --resume", NOT_RUN)
 
 
-def _one_pool(tasks: list[dict], workers: int, broken: list[dict]) -> Iterator[dict]:
+def _one_pool(tasks: list[dict], workers: int, batch: int, broken: list[dict]) -> Iterator[dict]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -178,20 +262,20 @@ def _one_pool(tasks: list[dict], workers: int, broken: list[dict]) -> Iterator[d
             initargs=(os.getpid(),),
         )
         try:
-            futures = {pool.submit(execute, task): task for task in tasks}
+            futures = {pool.submit(execute_batch, group): group for group in batches(tasks, batch, workers)}
         except BaseException:
             pool.shutdown(wait=False, cancel_futures=True)
             raise
     try:
         for fut in as_completed(futures):
             try:
-                res = fut.result()
+                done = fut.result()
             except BrokenProcessPool:
-                broken.append(futures[fut])  # never started, or its worker was killed: rerun
+                broken.extend(futures[fut])  # never started, or its worker was killed: rerun
                 continue
-            except Exception as exc:  # noqa: BLE001 - the task could not be sent or returned
-                res = _lost(futures[fut]["index"], f"{type(exc).__name__}: {exc}")
-            yield res
+            except Exception as exc:  # noqa: BLE001 - the tasks could not be sent or returned
+                done = [_lost(task["index"], f"{type(exc).__name__}: {exc}") for task in futures[fut]]
+            yield from done
     except BaseException:
         # Ctrl-C, SIGTERM (or the consumer gave up): stop now rather than after the runs in
         # flight; their temporary files are never complete and are removed by the caller.
@@ -212,7 +296,7 @@ def _stop(pool) -> None:
 
 
 @contextmanager
-def dask_runner(scheduler: Any, workers: int, n_tasks: int) -> Iterator[Runner]:
+def dask_runner(scheduler: Any, workers: int, n_tasks: int, batch: int = 1) -> Iterator[Runner]:
     """Connect to (or start) a Dask cluster; yield a runner of tasks on it.
 
     Raises
@@ -244,33 +328,35 @@ def dask_runner(scheduler: Any, workers: int, n_tasks: int) -> Iterator[Runner]:
                 raise ScenarioError(
                     f"--scheduler: cannot connect to {scheduler} ({type(exc).__name__}: {exc})"
                 ) from None
-        yield lambda tasks: _dask(client, tasks)
+        yield lambda tasks: _dask(client, tasks, batch, workers)
 
 
-def _dask(client, tasks: list[dict]) -> Iterator[dict]:
+def _dask(client, tasks: list[dict], batch: int, workers: int) -> Iterator[dict]:
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:12]
+    groups = batches(tasks, batch, workers)
     # Explicit, unique keys: identical tasks must never be merged as one pure result.
     futures = [
-        client.submit(execute, task, key=f"gyrocli-run-{token}-{task['index']}", pure=False) for task in tasks
+        client.submit(execute_batch, group, key=f"gyrocli-runs-{token}-{group[0]['index']}", pure=False)
+        for group in groups
     ]
-    index = {fut.key: task["index"] for fut, task in zip(futures, tasks)}
+    members = {fut.key: group for fut, group in zip(futures, groups)}
     try:
         for fut in as_completed(futures):
             try:
-                res = fut.result()
+                done = fut.result()
             except Exception as exc:  # noqa: BLE001 - KilledWorker and the like
-                res = _lost(index[fut.key], f"{type(exc).__name__}: {exc}")
+                done = [_lost(task["index"], f"{type(exc).__name__}: {exc}") for task in members[fut.key]]
             fut.release()
-            yield res
+            yield from done
     except BaseException:
         client.cancel(futures)  # interrupted: the runs not done yet are dropped
         raise
 
 
 @contextmanager
-def runner(scheduler: Any, workers: int, n_tasks: int) -> Iterator[Runner]:
+def runner(scheduler: Any, workers: int, n_tasks: int, batch: int = 1) -> Iterator[Runner]:
     """The executor of a sweep, started (a Dask cluster connected) before any output exists.
 
     Parameters
@@ -281,6 +367,8 @@ def runner(scheduler: Any, workers: int, n_tasks: int) -> Iterator[Runner]:
         Local worker processes (or the LocalCluster's).
     n_tasks : int
         How many tasks will run (no more workers than tasks are started).
+    batch : int
+        Runs per task sent to a worker, simulated together (:func:`execute_batch`).
 
     Yields
     ------
@@ -288,9 +376,9 @@ def runner(scheduler: Any, workers: int, n_tasks: int) -> Iterator[Runner]:
         ``run(tasks)``: an iterator over the results as they finish.
     """
     if scheduler is None:
-        yield lambda tasks: process_pool(tasks, workers)
+        yield lambda tasks: process_pool(tasks, workers, batch)
     else:
-        with dask_runner(scheduler, workers, n_tasks) as run:
+        with dask_runner(scheduler, workers, n_tasks, batch) as run:
             yield run
 
 

@@ -4,8 +4,8 @@ This module runs a sweep end to end (:func:`run_sweep`); its parts live beside i
 
 - :mod:`gyrocli.batch.spec`: the sweep file, its grid, seeds and random draws, expanded
   into runs (:func:`load_sweep`);
-- :mod:`gyrocli.batch.execute`: one run in any process (:func:`execute`), the local process
-  pool and Dask;
+- :mod:`gyrocli.batch.execute`: one run, or a batch of runs in lockstep, in any process
+  (:func:`execute`, :func:`execute_batch`), the local process pool and Dask;
 - :mod:`gyrocli.batch.results`: run records, aggregates per grid point, the summary files
   and the completeness mark (the folder layout is described there).
 
@@ -31,7 +31,16 @@ from typing import Any
 
 from ..storage.atomic import OutputError, check_folder, clean_stale_temps, make_folder, write_json
 from ..storage.provenance import provenance
-from .execute import NOT_RUN, SINGLE_THREADED, execute, executor_name, process_pool, runner
+from .execute import (
+    NOT_RUN,
+    SINGLE_THREADED,
+    execute,
+    execute_batch,
+    executor_name,
+    process_pool,
+    run_together,
+    runner,
+)
 from .results import (
     AGGREGATES_CSV,
     AGGREGATES_JSON,
@@ -70,10 +79,17 @@ from .spec import (
     load_sweep,
 )
 
+# Runs per worker task. Runs sent together are simulated in lockstep, bit for bit as alone;
+# on the reference machine it measured no faster than one run at a time
+# (docs/performance.md), and a batch reports its runs only once all are done, so the default
+# stays one run per task.
+DEFAULT_BATCH = 1
+
 __all__ = [
     "AGGREGATES_CSV",
     "AGGREGATES_JSON",
     "COMPLETE",
+    "DEFAULT_BATCH",
     "DRAW_STREAM",
     "MANIFEST",
     "MAX_SEED",
@@ -95,6 +111,7 @@ __all__ = [
     "derive_seeds",
     "draw_stream",
     "execute",
+    "execute_batch",
     "executor_name",
     "grid_points",
     "load_sweep",
@@ -103,6 +120,7 @@ __all__ = [
     "process_pool",
     "read_sweep_summary",
     "run_sweep",
+    "run_together",
     "summary_columns",
     "sweep_json",
 ]
@@ -170,6 +188,7 @@ def run_sweep(
     scheduler: Any = None,
     resume: bool = False,
     on_result: Callable[[dict, int, int], None] | None = None,
+    batch: int = DEFAULT_BATCH,
 ) -> SweepResult:
     """Run every run of a sweep that is not done yet and write the summary and aggregates.
 
@@ -193,6 +212,11 @@ def run_sweep(
         metrics match their checksum.
     on_result : callable, optional
         Called as ``on_result(record, done, total)`` after each run (resumed ones first).
+    batch : int
+        Runs sent to a worker at a time (consecutive ones, fewer when there are few runs per
+        worker): those of one structure are simulated in lockstep, one kernel call stepping
+        them side by side. Every run's metrics are the same bits whatever the batch
+        (``execute.execute_batch``); 1 runs each alone.
 
     Returns
     -------
@@ -217,7 +241,7 @@ def run_sweep(
     records: list[dict | None] = [None] * len(sweep.runs)
     total, done = len(sweep.runs), 0
     with ExitStack() as stack:
-        run = stack.enter_context(runner(scheduler, workers, len(todo))) if todo else None
+        run = stack.enter_context(runner(scheduler, workers, len(todo), batch)) if todo else None
         _prepare(out, sweep)
         for rec in reused:
             records[rec["run"]] = rec

@@ -17,6 +17,19 @@ def simulate(
     trace: NDArray[np.float64],
     decimate: int,
 ) -> tuple[int, int, float]: ...
+def simulate_batch(
+    p: np.ndarray,
+    exo: NDArray[np.float64],
+    noise: NDArray[np.float64],
+    state: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    trace: NDArray[np.float64],
+    decimate: int,
+    block: int = ...,
+) -> tuple[NDArray[np.intc], NDArray[np.intp], float]: ...
+
+DEFAULT_BLOCK: int
+
 def simulate_ekf(
     p: np.ndarray,
     exo: NDArray[np.float64],

@@ -9,6 +9,7 @@ Nothing here allocates or touches Python objects inside the step loop.
 """
 
 from libc.math cimport cos, exp, fabs, floor, isfinite, sin, sqrt
+from libc.stdlib cimport free, malloc
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 # Params, State, TraceRow and the constants of contract.h, declared for Cython at build time.
@@ -27,97 +28,240 @@ STATE_DTYPE = np.asarray(<State[:1]>(&_state_example)).dtype
 TRACE_DTYPE = np.asarray(<TraceRow[:1]>(&_trace_example)).dtype
 
 
-cdef struct Model:
-    # What the step functions read: the caller's record, and what follows from it once.
-    Params p
+# =============================================================================================
+# The paper's observer and controller, run in lockstep over a batch of runs (docs/kernel.md,
+# "Batches"). Runs of a batch share their structure: the flags, the sample period and the
+# sub-steps (Uniform, read from the first run; simulate_batch refuses a batch that differs).
+# Everything else (the plant, the gains, the noise, the seeds) is per run. The state, the gain
+# matrix and the per-run parameters are laid out run-innermost, [entry][run], in blocks of
+# 1, 2, 4 or 8 runs (the lane types below): every inner loop runs over a block's runs with a
+# width the compiler knows, so it vectorises them. A single run is a block of one, through the
+# same code. Each run's arithmetic is the scalar arithmetic, in the same order: no operation
+# combines two runs, and the build forbids FMA contraction and reassociation (meson.build), so
+# a run gives the same bits alone or in any batch.
+# =============================================================================================
+
+cdef struct Uniform:
+    # What every run of a batch shares (its structure).
+    int meas_pos
+    int centrifugal
+    int angacc
+    int gain_ls
+    int filtered
+    int aug
+    int use_true
+    int sampled
+    int delay
+    int predict
+    int sinc
+    int sub
+    double dt
     double h               # RK4 sub-step dt / sub
-    double w0              # sqrt(w0sq)
-    double sm[NTHETA]      # s * mask: what multiplies a regressor
-    double reset[NTHETA]   # reset * mask: a reset re-opens only the adapted estimates
 
 
-cdef Params read_params(object p) except *:
-    # One Params record: a 0-d (or one-element) array of PARAMS_DTYPE.
+# Rows of the per-run parameters: row r of run b is Q[r * w + b] (w the block's width).
+cdef enum:
+    Q_M = 0
+    Q_KXX = 1
+    Q_KYY = 2
+    Q_KXY = 3
+    Q_DXX = 4
+    Q_DYY = 5
+    Q_DXY = 6
+    Q_G1X = 7
+    Q_G1Y = 8
+    Q_G2X = 9
+    Q_G2Y = 10
+    Q_W0SQ = 11
+    Q_W0 = 12              # sqrt(w0sq)
+    Q_WX = 13
+    Q_WY = 14
+    Q_QDECAY = 15
+    Q_CAROUSEL = 16
+    Q_CAROUSEL_END = 17
+    Q_CAROUSEL_FADE = 18
+    Q_RUNAWAY = 19
+    Q_DAC_LSB = 20
+    Q_DAC_FS = 21
+    Q_ADC_LSB = 22
+    Q_ADC_FS = 23
+    Q_DET_GAIN = 24
+    Q_DET_THRESH = 25
+    Q_DET_HOLD = 26
+    Q_DET_INVVAR = 27
+    Q_S = 28               # NTHETA rows: s_j
+    Q_SM = 36              # s_j * mask_j: what multiplies a regressor
+    Q_RESET = 44           # reset_j * mask_j: a reset re-opens only the adapted estimates
+    Q_Q = 52               # q_j
+    NQ = 60
+
+
+cdef Uniform uniform_of(const Params* p) noexcept nogil:
+    cdef Uniform U
+    U.meas_pos = p.meas_pos
+    U.centrifugal = p.centrifugal
+    U.angacc = p.angacc
+    U.gain_ls = p.gain_ls
+    U.filtered = p.filtered
+    U.aug = p.aug
+    U.use_true = p.use_true
+    U.sampled = p.sampled
+    U.delay = p.delay
+    U.predict = p.predict
+    U.sinc = p.sinc
+    U.sub = p.sub
+    U.dt = p.dt
+    U.h = p.dt / p.sub
+    return U
+
+
+cdef bint same_structure(const Uniform* a, const Uniform* b) noexcept nogil:
+    return (a.meas_pos == b.meas_pos and a.centrifugal == b.centrifugal and a.angacc == b.angacc
+            and a.gain_ls == b.gain_ls and a.filtered == b.filtered and a.aug == b.aug
+            and a.use_true == b.use_true and a.sampled == b.sampled and a.delay == b.delay
+            and a.predict == b.predict and a.sinc == b.sinc and a.sub == b.sub and a.dt == b.dt)
+
+
+cdef void fill_lane(const Params* p, double* q, int w) noexcept nogil:
+    # One run's column of the per-run parameters (q points at its first row, rows w apart).
+    cdef int j
+    q[Q_M * w] = p.m
+    q[Q_KXX * w] = p.kxx
+    q[Q_KYY * w] = p.kyy
+    q[Q_KXY * w] = p.kxy
+    q[Q_DXX * w] = p.dxx
+    q[Q_DYY * w] = p.dyy
+    q[Q_DXY * w] = p.dxy
+    q[Q_G1X * w] = p.g1x
+    q[Q_G1Y * w] = p.g1y
+    q[Q_G2X * w] = p.g2x
+    q[Q_G2Y * w] = p.g2y
+    q[Q_W0SQ * w] = p.w0sq
+    q[Q_W0 * w] = sqrt(p.w0sq)
+    q[Q_WX * w] = p.wx
+    q[Q_WY * w] = p.wy
+    q[Q_QDECAY * w] = p.qdecay
+    q[Q_CAROUSEL * w] = p.carousel
+    q[Q_CAROUSEL_END * w] = p.carousel_end
+    q[Q_CAROUSEL_FADE * w] = p.carousel_fade
+    q[Q_RUNAWAY * w] = p.runaway
+    q[Q_DAC_LSB * w] = p.dac_lsb
+    q[Q_DAC_FS * w] = p.dac_fs
+    q[Q_ADC_LSB * w] = p.adc_lsb
+    q[Q_ADC_FS * w] = p.adc_fs
+    q[Q_DET_GAIN * w] = p.det_gain
+    q[Q_DET_THRESH * w] = p.det_thresh
+    q[Q_DET_HOLD * w] = p.det_hold
+    q[Q_DET_INVVAR * w] = p.det_invvar
+    for j in range(NTHETA):
+        q[(Q_S + j) * w] = p.s[j]
+        q[(Q_SM + j) * w] = p.s[j] * p.mask[j]
+        q[(Q_RESET + j) * w] = p.reset[j] * p.mask[j]
+        q[(Q_Q + j) * w] = p.q[j]
+
+
+cdef const Params[::1] read_records(object p, bint one) except *:
+    # Params records: a PARAMS_DTYPE array (one record when ``one``).
     cdef const Params[::1] view
+    cdef Py_ssize_t b
     try:
         view = np.asarray(p).reshape(-1)
     except ValueError as exc:
-        raise ValueError(f"p must be one Params record (a PARAMS_DTYPE array): {exc}") from None
-    if view.shape[0] != 1:
+        raise ValueError(f"p must be Params records (a PARAMS_DTYPE array): {exc}") from None
+    if view.shape[0] < 1 or (one and view.shape[0] != 1):
         raise ValueError(f"p must be one Params record, got {view.shape[0]}")
-    if view[0].controller_kind != CONTROLLER_LYAPUNOV:
-        raise ValueError(f"unknown controller_kind {view[0].controller_kind}")
-    return view[0]
+    for b in range(view.shape[0]):
+        if view[b].controller_kind != CONTROLLER_LYAPUNOV:
+            raise ValueError(f"unknown controller_kind {view[b].controller_kind}")
+    return view
 
 
-cdef Model make_model(const Params* p):
-    cdef Model M
-    cdef int j
-    M.p = p[0]
-    M.h = p.dt / p.sub
-    M.w0 = sqrt(p.w0sq)
-    for j in range(NTHETA):
-        M.sm[j] = p.s[j] * p.mask[j]
-        M.reset[j] = p.reset[j] * p.mask[j]
-    return M
+# ---------------------------------------------------------------------------------------------
+# One run's step functions. X (the state) and q (the per-run parameters) point at the run's
+# first entry, entries w apart: a run of a block of width w; the EKF passes w = 1.
+# ---------------------------------------------------------------------------------------------
 
-
-cdef inline double carousel_rate(const Model* P, double t) noexcept nogil:
+cdef inline double carousel_rate(const double* q, int w, double t) noexcept nogil:
     # The virtual carousel's rate at time t: constant, then a cosine fade to 0 at the end.
     cdef double left
-    if P.p.carousel == 0.0 or t >= P.p.carousel_end:
+    if q[Q_CAROUSEL * w] == 0.0 or t >= q[Q_CAROUSEL_END * w]:
         return 0.0
-    left = P.p.carousel_end - t
-    if left >= P.p.carousel_fade:
-        return P.p.carousel
-    return P.p.carousel * 0.5 * (1.0 - cos(3.141592653589793 * left / P.p.carousel_fade))
+    left = q[Q_CAROUSEL_END * w] - t
+    if left >= q[Q_CAROUSEL_FADE * w]:
+        return q[Q_CAROUSEL * w]
+    return q[Q_CAROUSEL * w] * 0.5 * (1.0 - cos(3.141592653589793 * left / q[Q_CAROUSEL_FADE * w]))
 
 
-cdef inline bint change_detected(const Model* P, double* X, double zx, double zy) noexcept nogil:
+cdef inline bint change_detected(const Uniform* U, const double* q, double* X, int w,
+                                 double zx, double zy) noexcept nogil:
     # A sudden change of the plant (the paper's damping jump) leaves the innovation well above
     # the noise for milliseconds, while the estimates, their gain long faded, cannot follow.
     # Average the innovation power, normalised by the noise's, over a short window; when it
     # stands above the threshold, outside the hold-off, the caller re-opens the gain.
     cdef double ex, ey
-    if P.p.det_gain <= 0.0:
+    if q[Q_DET_GAIN * w] <= 0.0:
         return False
-    ex = zx - (X[4] if P.p.meas_pos else X[6])
-    ey = zy - (X[5] if P.p.meas_pos else X[7])
-    X[S_DET] = X[S_DET] + P.p.det_gain * ((ex * ex + ey * ey) * P.p.det_invvar - X[S_DET])
-    if X[S_DET] > P.p.det_thresh and X[S_CLOCK] - X[S_TRESET] > P.p.det_hold:
-        X[S_TRESET] = X[S_CLOCK]
-        X[S_NRESET] = X[S_NRESET] + 1.0
+    ex = zx - (X[4 * w] if U.meas_pos else X[6 * w])
+    ey = zy - (X[5 * w] if U.meas_pos else X[7 * w])
+    X[S_DET * w] = X[S_DET * w] + q[Q_DET_GAIN * w] * (
+        (ex * ex + ey * ey) * q[Q_DET_INVVAR * w] - X[S_DET * w])
+    if X[S_DET * w] > q[Q_DET_THRESH * w] and X[S_CLOCK * w] - X[S_TRESET * w] > q[Q_DET_HOLD * w]:
+        X[S_TRESET * w] = X[S_CLOCK * w]
+        X[S_NRESET * w] = X[S_NRESET * w] + 1.0
         return True
     return False
 
 
-cdef inline void feedback(const Model* P, const double* th, double xh, double yh,
-                          double vxh, double vyh, double t, double* fx, double* fy) noexcept nogil:
-    # eq. 5 without beta: cancel the stiffness and damping, impose w0, on the estimated state;
-    # plus, while the virtual carousel runs, the Coriolis force of its rate.
-    cdef double mh, wc
-    if P.p.use_true:
-        mh = P.p.m
-        fx[0] = P.p.dxx * vxh + P.p.dxy * vyh + P.p.kxx * xh + P.p.kxy * yh - P.p.m * P.p.w0sq * xh
-        fy[0] = P.p.dxy * vxh + P.p.dyy * vyh + P.p.kxy * xh + P.p.kyy * yh - P.p.m * P.p.w0sq * yh
+cdef inline double feedback_estimated(const double* q, const double* th, int w, double xh,
+                                      double yh, double vxh, double vyh, double* fx,
+                                      double* fy) noexcept nogil:
+    # eq. 5 without beta: cancel the estimated stiffness and damping, impose w0, on the
+    # estimated state. Returns the mass it assumes.
+    cdef double mh = 1.0 / th[7 * w]
+    fx[0] = mh * (th[4 * w] * vxh + th[6 * w] * vyh + th[w] * xh + th[3 * w] * yh
+                  - q[Q_W0SQ * w] * xh)
+    fy[0] = mh * (th[6 * w] * vxh + th[5 * w] * vyh + th[3 * w] * xh + th[2 * w] * yh
+                  - q[Q_W0SQ * w] * yh)
+    return mh
+
+
+cdef inline double feedback_true(const double* q, int w, double xh, double yh, double vxh,
+                                 double vyh, double* fx, double* fy) noexcept nogil:
+    # The same with the TRUE parameters (ideal compensation), on the estimated state.
+    fx[0] = (q[Q_DXX * w] * vxh + q[Q_DXY * w] * vyh + q[Q_KXX * w] * xh + q[Q_KXY * w] * yh
+             - q[Q_M * w] * q[Q_W0SQ * w] * xh)
+    fy[0] = (q[Q_DXY * w] * vxh + q[Q_DYY * w] * vyh + q[Q_KXY * w] * xh + q[Q_KYY * w] * yh
+             - q[Q_M * w] * q[Q_W0SQ * w] * yh)
+    return q[Q_M * w]
+
+
+cdef inline double coriolis(double f, double mh, double wc, double v) noexcept nogil:
+    # f plus the virtual carousel's Coriolis force 2 m wc v while it runs (wc != 0), written
+    # as a choice, not a branch, so that a block's loop over its runs stays vectorisable.
+    return f + 2.0 * mh * wc * v if wc != 0.0 else f
+
+
+cdef inline void feedback(const Uniform* U, const double* q, const double* th, int w,
+                          double xh, double yh, double vxh, double vyh, double wc,
+                          double* fx, double* fy) noexcept nogil:
+    # eq. 5 without beta, on the estimates (or the true parameters), with the carousel's force.
+    cdef double mh
+    if U.use_true:
+        mh = feedback_true(q, w, xh, yh, vxh, vyh, fx, fy)
     else:
-        mh = 1.0 / th[7]
-        fx[0] = mh * (th[4] * vxh + th[6] * vyh + th[1] * xh + th[3] * yh - P.p.w0sq * xh)
-        fy[0] = mh * (th[6] * vxh + th[5] * vyh + th[3] * xh + th[2] * yh - P.p.w0sq * yh)
-    wc = carousel_rate(P, t)
-    if wc != 0.0:
-        fx[0] = fx[0] + 2.0 * mh * wc * vyh
-        fy[0] = fy[0] - 2.0 * mh * wc * vxh
+        mh = feedback_estimated(q, th, w, xh, yh, vxh, vyh, fx, fy)
+    fx[0] = coriolis(fx[0], mh, wc, vyh)
+    fy[0] = coriolis(fy[0], mh, wc, -vxh)
 
 
-cdef inline void control(const Model* P, const double* X, double bx, double by,
-                         double* ux, double* uy) noexcept nogil:
+cdef inline void control(const Uniform* U, const double* q, const double* X, int w, double wc,
+                         double bx, double by, double* ux, double* uy) noexcept nogil:
     # Continuous mode: eq. 5 now; sampled mode: what the DAC holds (beta included).
-    if P.p.sampled:
-        ux[0] = X[S_UHELD]
-        uy[0] = X[S_UHELD + 1]
+    if U.sampled:
+        ux[0] = X[S_UHELD * w]
+        uy[0] = X[(S_UHELD + 1) * w]
     else:
-        feedback(P, X + S_THETA, X[4], X[5], X[6], X[7], X[S_CLOCK], ux, uy)
+        feedback(U, q, X + S_THETA * w, w, X[4 * w], X[5 * w], X[6 * w], X[7 * w], wc, ux, uy)
         ux[0] = ux[0] + bx
         uy[0] = uy[0] + by
 
@@ -133,284 +277,531 @@ cdef inline double quantize(double v, double lsb, double fs) noexcept nogil:
     return lsb * floor(v / lsb + 0.5)
 
 
-cdef inline void read_sensor(const Model* P, const double* X, double nx, double ny,
-                             double* zx, double* zy) noexcept nogil:
+cdef inline void read_sensor(const Uniform* U, const double* q, const double* X, int w,
+                             double nx, double ny, double* zx, double* zy) noexcept nogil:
     # What the sensor reads at a sample instant (noise held over the sample); in sampled mode
     # the ADC converts and holds it.
-    zx[0] = (X[0] if P.p.meas_pos else X[2]) + nx
-    zy[0] = (X[1] if P.p.meas_pos else X[3]) + ny
-    if P.p.sampled:
-        zx[0] = quantize(zx[0], P.p.adc_lsb, P.p.adc_fs)
-        zy[0] = quantize(zy[0], P.p.adc_lsb, P.p.adc_fs)
+    zx[0] = (X[0] if U.meas_pos else X[2 * w]) + nx
+    zy[0] = (X[w] if U.meas_pos else X[3 * w]) + ny
+    if U.sampled:
+        zx[0] = quantize(zx[0], q[Q_ADC_LSB * w], q[Q_ADC_FS * w])
+        zy[0] = quantize(zy[0], q[Q_ADC_LSB * w], q[Q_ADC_FS * w])
 
 
-cdef inline void sample_control(const Model* P, double* X, double bx, double by) noexcept nogil:
+cdef inline void sample_control(const Uniform* U, const double* q, double* X, int w, double wc,
+                                double bx, double by) noexcept nogil:
     # Sampled mode, at a sample instant: compute u, convert it, push it through the delay line.
-    cdef double tau, c, s, xh, yh, vxh, vyh, fx, fy, gain
+    cdef double tau, c, s, xh, yh, vxh, vyh, fx, fy, gain, w0 = q[Q_W0 * w]
     cdef int i
-    xh = X[4]
-    yh = X[5]
-    vxh = X[6]
-    vyh = X[7]
-    if P.p.predict:
+    xh = X[4 * w]
+    yh = X[5 * w]
+    vxh = X[6 * w]
+    vyh = X[7 * w]
+    if U.predict:
         # The held u acts on average (delay + 1/2) samples late: rotate the estimate that far
         # along the compensated orbit (x'' + w0^2 x = 0) before using it.
-        tau = (P.p.delay + 0.5) * P.p.dt
-        c = cos(P.w0 * tau)
-        s = sin(P.w0 * tau)
-        xh = X[4] * c + X[6] / P.w0 * s
-        vxh = -X[4] * P.w0 * s + X[6] * c
-        yh = X[5] * c + X[7] / P.w0 * s
-        vyh = -X[5] * P.w0 * s + X[7] * c
-    feedback(P, X + S_THETA, xh, yh, vxh, vyh, X[S_CLOCK], &fx, &fy)
-    if P.p.sinc:
+        tau = (U.delay + 0.5) * U.dt
+        c = cos(w0 * tau)
+        s = sin(w0 * tau)
+        xh = X[4 * w] * c + X[6 * w] / w0 * s
+        vxh = -X[4 * w] * w0 * s + X[6 * w] * c
+        yh = X[5 * w] * c + X[7 * w] / w0 * s
+        vyh = -X[5 * w] * w0 * s + X[7 * w] * c
+    feedback(U, q, X + S_THETA * w, w, xh, yh, vxh, vyh, wc, &fx, &fy)
+    if U.sinc:
         # A zero-order hold passes w0 with gain sinc(w0 dt / 2): give it back.
-        gain = 0.5 * P.w0 * P.p.dt
+        gain = 0.5 * w0 * U.dt
         gain = sin(gain) / gain
         fx = fx / gain
         fy = fy / gain
-    fx = quantize(fx + bx, P.p.dac_lsb, P.p.dac_fs)
-    fy = quantize(fy + by, P.p.dac_lsb, P.p.dac_fs)
-    if P.p.delay == 0:
-        X[S_UHELD] = fx
-        X[S_UHELD + 1] = fy
+    fx = quantize(fx + bx, q[Q_DAC_LSB * w], q[Q_DAC_FS * w])
+    fy = quantize(fy + by, q[Q_DAC_LSB * w], q[Q_DAC_FS * w])
+    if U.delay == 0:
+        X[S_UHELD * w] = fx
+        X[(S_UHELD + 1) * w] = fy
         return
-    X[S_UHELD] = X[S_UBUF]
-    X[S_UHELD + 1] = X[S_UBUF + 1]
-    for i in range(P.p.delay - 1):
-        X[S_UBUF + 2 * i] = X[S_UBUF + 2 * i + 2]
-        X[S_UBUF + 2 * i + 1] = X[S_UBUF + 2 * i + 3]
-    X[S_UBUF + 2 * (P.p.delay - 1)] = fx
-    X[S_UBUF + 2 * (P.p.delay - 1) + 1] = fy
+    X[S_UHELD * w] = X[S_UBUF * w]
+    X[(S_UHELD + 1) * w] = X[(S_UBUF + 1) * w]
+    for i in range(U.delay - 1):
+        X[(S_UBUF + 2 * i) * w] = X[(S_UBUF + 2 * i + 2) * w]
+        X[(S_UBUF + 2 * i + 1) * w] = X[(S_UBUF + 2 * i + 3) * w]
+    X[(S_UBUF + 2 * (U.delay - 1)) * w] = fx
+    X[(S_UBUF + 2 * (U.delay - 1) + 1) * w] = fy
 
 
-cdef inline void error_filter(const Model* P, const double* th, const double* eps,
-                              double fx, double fy, double* deps,
-                              double* outx, double* outy) noexcept nogil:
-    # The observer's error dynamics (docs/kernel.md), driven by (fx, fy); out = innovation.
-    if P.p.meas_pos:
-        outx[0] = eps[0]
-        outy[0] = eps[1]
-    else:
-        outx[0] = eps[2]
-        outy[0] = eps[3]
-    deps[0] = eps[2] - P.p.g1x * outx[0]
-    deps[1] = eps[3] - P.p.g1y * outy[0]
-    deps[2] = (-th[1] * eps[0] - th[3] * eps[1] - th[4] * eps[2] - th[6] * eps[3]
-               + 2.0 * th[0] * eps[3] - P.p.g2x * outx[0] + fx)
-    deps[3] = (-th[3] * eps[0] - th[2] * eps[1] - th[6] * eps[2] - th[5] * eps[3]
-               - 2.0 * th[0] * eps[2] - P.p.g2y * outy[0] + fy)
+cdef inline void error_filter(const double* q, const double* th, const double* eps, int w,
+                              int r0, double fx, double fy, double* deps, double* outx,
+                              double* outy) noexcept nogil:
+    # The observer's error dynamics (docs/kernel.md), driven by (fx, fy); out = innovation,
+    # entries r0, r0 + 1 of eps (0: position measured; 2: velocity).
+    outx[0] = eps[r0 * w]
+    outy[0] = eps[(r0 + 1) * w]
+    deps[0] = eps[2 * w] - q[Q_G1X * w] * outx[0]
+    deps[w] = eps[3 * w] - q[Q_G1Y * w] * outy[0]
+    deps[2 * w] = (-th[w] * eps[0] - th[3 * w] * eps[w] - th[4 * w] * eps[2 * w]
+                   - th[6 * w] * eps[3 * w] + 2.0 * th[0] * eps[3 * w] - q[Q_G2X * w] * outx[0] + fx)
+    deps[3 * w] = (-th[3 * w] * eps[0] - th[2 * w] * eps[w] - th[6 * w] * eps[2 * w]
+                   - th[5 * w] * eps[3 * w] - 2.0 * th[0] * eps[2 * w] - q[Q_G2Y * w] * outy[0] + fy)
 
 
-cdef inline void plant(const Model* P, const double* X, double om, double omdot, double ux,
-                       double uy, double* dX) noexcept nogil:
-    # The true plant in the rotating frame (eq. 1), with the terms the paper leaves out.
-    dX[0] = X[2]
-    dX[1] = X[3]
-    dX[2] = (ux - P.p.dxx * X[2] - P.p.dxy * X[3] - P.p.kxx * X[0] - P.p.kxy * X[1]) / P.p.m \
-        + 2.0 * om * X[3]
-    dX[3] = (uy - P.p.dxy * X[2] - P.p.dyy * X[3] - P.p.kxy * X[0] - P.p.kyy * X[1]) / P.p.m \
-        - 2.0 * om * X[2]
-    if P.p.centrifugal:
-        dX[2] = dX[2] + om * om * X[0]
-        dX[3] = dX[3] + om * om * X[1]
-    if P.p.angacc:
-        dX[2] = dX[2] + omdot * X[1]
-        dX[3] = dX[3] - omdot * X[0]
+cdef inline void plant_core(const double* q, const double* X, int w, double om, double ux,
+                            double uy, double* dX) noexcept nogil:
+    # The true plant in the rotating frame (eq. 1).
+    dX[0] = X[2 * w]
+    dX[w] = X[3 * w]
+    dX[2 * w] = (ux - q[Q_DXX * w] * X[2 * w] - q[Q_DXY * w] * X[3 * w] - q[Q_KXX * w] * X[0]
+                 - q[Q_KXY * w] * X[w]) / q[Q_M * w] + 2.0 * om * X[3 * w]
+    dX[3 * w] = (uy - q[Q_DXY * w] * X[2 * w] - q[Q_DYY * w] * X[3 * w] - q[Q_KXY * w] * X[0]
+                 - q[Q_KYY * w] * X[w]) / q[Q_M * w] - 2.0 * om * X[2 * w]
 
 
-cdef inline void rhs(const Model* P, const double* X, double om, double omdot, double bx,
-                     double by, double nx, double ny, const double* G,
-                     double* dX) noexcept nogil:
-    cdef const double* th = X + S_THETA
-    cdef double ux, uy, ex, ey, outx, outy, qh, fx = 0.0, fy = 0.0, zqx = 0.0, zqy = 0.0
-    cdef double zx[8]
-    cdef double zy[8]
-    cdef double phix[8]
-    cdef double phiy[8]
-    cdef double r[8]
-    cdef double gr[8]
-    cdef int i, j
-
-    control(P, X, bx, by, &ux, &uy)
-
-    plant(P, X, om, omdot, ux, uy, dX)
-
-    # Innovation: measured minus estimated velocity (or position), noise held per sample. In
-    # sampled mode (nx, ny) is the innovation of the sample instant, held like the ADC reading.
-    if P.p.sampled:
-        ex = nx
-        ey = ny
-    elif P.p.meas_pos:
-        ex = X[0] + nx - X[4]
-        ey = X[1] + ny - X[5]
-    else:
-        ex = X[2] + nx - X[6]
-        ey = X[3] + ny - X[7]
-
-    # Observer (eqs. 3-4).
-    dX[4] = X[6] + P.p.g1x * ex
-    dX[5] = X[7] + P.p.g1y * ey
-    dX[6] = (-th[1] * X[4] - th[3] * X[5] - th[4] * X[6] - th[6] * X[7]
-             + 2.0 * th[0] * X[7] + th[7] * ux + P.p.g2x * ex)
-    dX[7] = (-th[3] * X[4] - th[2] * X[5] - th[6] * X[6] - th[5] * X[7]
-             - 2.0 * th[0] * X[6] + th[7] * uy + P.p.g2y * ey)
-
-    # Regressors: the rows of Ls2, dots restored, scaled and masked.
-    phix[0] = 2.0 * X[7]
-    phiy[0] = -2.0 * X[6]
-    phix[1] = -X[4]
-    phiy[1] = 0.0
-    phix[2] = 0.0
-    phiy[2] = -X[5]
-    phix[3] = -X[5]
-    phiy[3] = -X[4]
-    phix[4] = -X[6]
-    phiy[4] = 0.0
-    phix[5] = 0.0
-    phiy[5] = -X[7]
-    phix[6] = -X[7]
-    phiy[6] = -X[6]
-    phix[7] = ux
-    phiy[7] = uy
-
-    # Regressor filters: copies of the observer's error dynamics, one per parameter (Z = H[psi]).
-    for j in range(8):
-        phix[j] *= P.sm[j]
-        phiy[j] *= P.sm[j]
-        error_filter(P, th, X + S_EPS + 4 * j, phix[j], phiy[j], dX + S_EPS + 4 * j, &zx[j], &zy[j])
-        # psi^T q_hat and Z q_hat, for the augmented error: q_hat_j = th_j / s_j once, not a
-        # division per product (128 divisions a sample otherwise, ~20 % of the step).
-        qh = th[j] / P.p.s[j]
-        fx = fx + phix[j] * qh
-        fy = fy + phiy[j] * qh
-        zqx = zqx + zx[j] * qh
-        zqy = zqy + zy[j] * qh
-    # The same filter driven by psi^T q_hat: e + H[psi^T q_hat] - H[psi]^T q_hat equals
-    # H[psi]^T q_err exactly, without assuming the estimates move slowly (swapping lemma).
-    error_filter(P, th, X + S_AUG, fx, fy, dX + S_AUG, &outx, &outy)
-    if P.p.aug:
-        ex = ex + outx - zqx
-        ey = ey + outy - zqy
-    for j in range(8):
-        if P.p.filtered:
-            r[j] = zx[j] * P.p.wx * ex + zy[j] * P.p.wy * ey
-        else:
-            r[j] = phix[j] * ex + phiy[j] * ey
-    for i in range(S_CLOCK, NS):
-        dX[i] = 0.0  # clock and held control change once per sample, outside the integrator
-
-    # Parameter update th' = S Gamma r (masked rows stay put). Row i's sum runs over j in order,
-    # as a dot product would, but with i innermost: the eight sums advance side by side, which
-    # the compiler vectorises without reordering any of them.
-    for i in range(8):
-        gr[i] = 0.0
-    for j in range(8):
-        for i in range(8):
-            gr[i] = gr[i] + G[8 * i + j] * r[j]
-    for i in range(8):
-        dX[S_THETA + i] = P.sm[i] * gr[i]
+cdef inline void plant_centrifugal(const double* X, int w, double om, double* dX) noexcept nogil:
+    dX[2 * w] = dX[2 * w] + om * om * X[0]
+    dX[3 * w] = dX[3 * w] + om * om * X[w]
 
 
-cdef inline void gamma_update(const Model* P, const double* X, double* G) noexcept nogil:
-    # Least-squares (Kalman) form: Gamma - G M^-1 G^T + dt Q, on the upper triangle.
-    cdef double zx[8]
-    cdef double zy[8]
-    cdef double gx[8]
-    cdef double gy[8]
-    cdef double u[8]
-    cdef double v[8]
-    cdef double a, b, c, det, ia, ib, ic, fade
-    cdef int i, j
-    cdef const double* eps
-    for j in range(8):
-        eps = X + S_EPS + 4 * j
-        if P.p.meas_pos:
-            zx[j] = eps[0]
-            zy[j] = eps[1]
-        else:
-            zx[j] = eps[2]
-            zy[j] = eps[3]
-    # G = Gamma Z^T, each entry summed over j in order, i innermost (see rhs).
-    for i in range(8):
-        gx[i] = 0.0
-        gy[i] = 0.0
-    for j in range(8):
-        for i in range(8):
-            gx[i] = gx[i] + G[8 * i + j] * zx[j]
-            gy[i] = gy[i] + G[8 * i + j] * zy[j]
-    a = 1.0 / (P.p.wx * P.p.dt)
-    c = 1.0 / (P.p.wy * P.p.dt)
-    b = 0.0
-    for j in range(8):
-        a = a + zx[j] * gx[j]
-        b = b + zx[j] * gy[j]
-        c = c + zy[j] * gy[j]
-    det = a * c - b * b
-    ia = c / det
-    ib = -b / det
-    ic = a / det
-    # Early information is gathered with 20 %-wrong estimates and is biased; process noise on
-    # the constant parameters forgets it, and fades so the estimates settle (Omega keeps its own).
-    # The fading restarts at a detected change (S_TRESET).
-    fade = exp(-(X[S_CLOCK] - X[S_TRESET]) / P.p.qdecay) if P.p.qdecay > 0 else 1.0
-    # M^-1 G^T, once per column: the correction of (i, j) is gx_i u_j + gy_i v_j.
-    for j in range(8):
-        u[j] = ia * gx[j] + ib * gy[j]
-        v[j] = ib * gx[j] + ic * gy[j]
-    for i in range(8):
-        for j in range(i, 8):
-            G[8 * i + j] = G[8 * i + j] - (gx[i] * u[j] + gy[i] * v[j])
-        G[9 * i] = G[9 * i] + P.p.dt * P.p.q[i] * (fade if i > 0 else 1.0)
-        for j in range(i + 1, 8):
-            G[8 * j + i] = G[8 * i + j]
+cdef inline void plant_angacc(const double* X, int w, double omdot, double* dX) noexcept nogil:
+    dX[2 * w] = dX[2 * w] + omdot * X[w]
+    dX[3 * w] = dX[3 * w] - omdot * X[0]
 
 
-cdef inline void rk4(const Model* P, double* X, const double* e0, const double* e1,
-                     const double* e2, double nx, double ny, const double* G,
-                     double* k1, double* k2, double* k3, double* k4,
-                     double* tmp) noexcept nogil:
-    cdef int i
-    cdef double h = P.h
-    # Omega' at the three instants, from the parabola through them (exact for a quadratic).
-    cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
-    cdef double d1 = (e2[0] - e0[0]) / h
-    cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
-    # Entries from S_CLOCK on (clock, held control, delay line, detector) have a zero
-    # derivative inside RK4: they are copied once, not combined four times.
-    for i in range(S_CLOCK, NS):
-        tmp[i] = X[i]
-    rhs(P, X, e0[0], d0, e0[1], e0[2], nx, ny, G, k1)
-    for i in range(S_CLOCK):
-        tmp[i] = X[i] + 0.5 * h * k1[i]
-    rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, G, k2)
-    for i in range(S_CLOCK):
-        tmp[i] = X[i] + 0.5 * h * k2[i]
-    rhs(P, tmp, e1[0], d1, e1[1], e1[2], nx, ny, G, k3)
-    for i in range(S_CLOCK):
-        tmp[i] = X[i] + h * k3[i]
-    rhs(P, tmp, e2[0], d2, e2[1], e2[2], nx, ny, G, k4)
-    for i in range(S_CLOCK):
-        X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+cdef inline void plant(const Uniform* U, const double* q, const double* X, int w, double om,
+                       double omdot, double ux, double uy, double* dX) noexcept nogil:
+    # eq. 1 with the terms the paper leaves out, as the flags ask.
+    plant_core(q, X, w, om, ux, uy, dX)
+    if U.centrifugal:
+        plant_centrifugal(X, w, om, dX)
+    if U.angacc:
+        plant_angacc(X, w, omdot, dX)
 
 
-cdef inline int check(const Model* P, const double* X, const double* G) noexcept nogil:
+cdef inline int check(const double* q, const double* X, const double* G, int w) noexcept nogil:
     cdef int i
     for i in range(NS):
-        if not isfinite(X[i]):
+        if not isfinite(X[i * w]):
             return STATUS_NONFINITE
     for i in range(8):
-        if not isfinite(G[9 * i]):
+        if not isfinite(G[9 * i * w]):
             return STATUS_NONFINITE
-    if (fabs(X[0]) > P.p.runaway or fabs(X[1]) > P.p.runaway
-            or fabs(X[4]) > P.p.runaway or fabs(X[5]) > P.p.runaway):
+    if (fabs(X[0]) > q[Q_RUNAWAY * w] or fabs(X[w]) > q[Q_RUNAWAY * w]
+            or fabs(X[4 * w]) > q[Q_RUNAWAY * w] or fabs(X[5 * w]) > q[Q_RUNAWAY * w]):
         return STATUS_RUNAWAY
     return STATUS_OK
 
 
-cdef bint check_inputs(int sub, const double[:, ::1] exo, const double[:, ::1] noise,
+# ---------------------------------------------------------------------------------------------
+# A block's step functions: one entry of a block is a lane type, the block's runs side by side.
+# ---------------------------------------------------------------------------------------------
+
+ctypedef struct lane1:
+    double v[1]
+
+ctypedef struct lane2:
+    double v[2]
+
+ctypedef struct lane4:
+    double v[4]
+
+ctypedef struct lane8:
+    double v[8]
+
+# The width of a block, as a type: the step functions below are compiled once per width, so
+# that every loop over a block's runs has a trip count the compiler knows. Inside, a block's
+# arrays are flat: entry i of run b at [i * W + b].
+ctypedef fused lanes:
+    lane1
+    lane2
+    lane4
+    lane8
+
+cdef enum:
+    MAXW = 8  # the widest block
+    BLOCK_ENTRIES = 6 * NS + NTHETA * NTHETA + NQ  # a block's workspace, per run
+
+
+cdef inline void lane_rhs(const Uniform* U, lanes* block, const double* Q, const double* X,
+                          const double* wc, const double* I, const double* N, const double* G,
+                          double* dX) noexcept nogil:
+    # f(X) of every run of the block. I = [Omega, Omega', bx, by] at the stage (4 rows), N = the
+    # held noise (or, sampled, the innovation), wc = the carousel's rate this sample. Branches
+    # on the batch's flags stand outside the loops over its runs.
+    cdef int W = sizeof(lanes) // sizeof(double)
+    cdef double ux[MAXW]
+    cdef double uy[MAXW]
+    cdef double mh[MAXW]
+    cdef double ex[MAXW]
+    cdef double ey[MAXW]
+    cdef double fx[MAXW]
+    cdef double fy[MAXW]
+    cdef double zqx[MAXW]
+    cdef double zqy[MAXW]
+    cdef double outx[MAXW]
+    cdef double outy[MAXW]
+    cdef double phix[8 * MAXW]
+    cdef double phiy[8 * MAXW]
+    cdef double zx[8 * MAXW]
+    cdef double zy[8 * MAXW]
+    cdef double r[8 * MAXW]
+    cdef double gr[8 * MAXW]
+    cdef const double* th = X + S_THETA * W
+    cdef double qh
+    cdef int i, j, b, r0 = 0 if U.meas_pos else 2
+
+    # The control: the DAC's held u (sampled), or eq. 5 now plus beta.
+    if U.sampled:
+        for b in range(W):
+            ux[b] = X[S_UHELD * W + b]
+            uy[b] = X[(S_UHELD + 1) * W + b]
+    else:
+        if U.use_true:
+            for b in range(W):
+                mh[b] = feedback_true(Q + b, W, X[4 * W + b], X[5 * W + b], X[6 * W + b],
+                                      X[7 * W + b], &ux[b], &uy[b])
+        else:
+            for b in range(W):
+                mh[b] = feedback_estimated(Q + b, th + b, W, X[4 * W + b], X[5 * W + b],
+                                           X[6 * W + b], X[7 * W + b], &ux[b], &uy[b])
+        for b in range(W):
+            ux[b] = coriolis(ux[b], mh[b], wc[b], X[7 * W + b]) + I[2 * W + b]
+            uy[b] = coriolis(uy[b], mh[b], wc[b], -X[6 * W + b]) + I[3 * W + b]
+
+    for b in range(W):
+        plant_core(Q + b, X + b, W, I[b], ux[b], uy[b], dX + b)
+    if U.centrifugal:
+        for b in range(W):
+            plant_centrifugal(X + b, W, I[b], dX + b)
+    if U.angacc:
+        for b in range(W):
+            plant_angacc(X + b, W, I[W + b], dX + b)
+
+    # Innovation: measured minus estimated velocity (or position), noise held per sample. In
+    # sampled mode N is the innovation of the sample instant, held like the ADC reading.
+    if U.sampled:
+        for b in range(W):
+            ex[b] = N[b]
+            ey[b] = N[W + b]
+    else:
+        for b in range(W):
+            ex[b] = X[r0 * W + b] + N[b] - X[(4 + r0) * W + b]
+            ey[b] = X[(r0 + 1) * W + b] + N[W + b] - X[(5 + r0) * W + b]
+
+    for b in range(W):
+        # Observer (eqs. 3-4).
+        dX[4 * W + b] = X[6 * W + b] + Q[Q_G1X * W + b] * ex[b]
+        dX[5 * W + b] = X[7 * W + b] + Q[Q_G1Y * W + b] * ey[b]
+        dX[6 * W + b] = (-th[W + b] * X[4 * W + b] - th[3 * W + b] * X[5 * W + b]
+                         - th[4 * W + b] * X[6 * W + b] - th[6 * W + b] * X[7 * W + b]
+                         + 2.0 * th[b] * X[7 * W + b] + th[7 * W + b] * ux[b]
+                         + Q[Q_G2X * W + b] * ex[b])
+        dX[7 * W + b] = (-th[3 * W + b] * X[4 * W + b] - th[2 * W + b] * X[5 * W + b]
+                         - th[6 * W + b] * X[6 * W + b] - th[5 * W + b] * X[7 * W + b]
+                         - 2.0 * th[b] * X[6 * W + b] + th[7 * W + b] * uy[b]
+                         + Q[Q_G2Y * W + b] * ey[b])
+        # Regressors: the rows of Ls2, dots restored (scaled and masked below).
+        phix[b] = 2.0 * X[7 * W + b]
+        phiy[b] = -2.0 * X[6 * W + b]
+        phix[W + b] = -X[4 * W + b]
+        phiy[W + b] = 0.0
+        phix[2 * W + b] = 0.0
+        phiy[2 * W + b] = -X[5 * W + b]
+        phix[3 * W + b] = -X[5 * W + b]
+        phiy[3 * W + b] = -X[4 * W + b]
+        phix[4 * W + b] = -X[6 * W + b]
+        phiy[4 * W + b] = 0.0
+        phix[5 * W + b] = 0.0
+        phiy[5 * W + b] = -X[7 * W + b]
+        phix[6 * W + b] = -X[7 * W + b]
+        phiy[6 * W + b] = -X[6 * W + b]
+        phix[7 * W + b] = ux[b]
+        phiy[7 * W + b] = uy[b]
+        fx[b] = 0.0
+        fy[b] = 0.0
+        zqx[b] = 0.0
+        zqy[b] = 0.0
+
+    # Regressor filters: copies of the observer's error dynamics, one per parameter (Z = H[psi]).
+    for j in range(8):
+        for b in range(W):
+            phix[j * W + b] *= Q[(Q_SM + j) * W + b]
+            phiy[j * W + b] *= Q[(Q_SM + j) * W + b]
+            error_filter(Q + b, th + b, X + (S_EPS + 4 * j) * W + b, W, r0, phix[j * W + b],
+                         phiy[j * W + b], dX + (S_EPS + 4 * j) * W + b, &zx[j * W + b],
+                         &zy[j * W + b])
+            # psi^T q_hat and Z q_hat, for the augmented error: q_hat_j = th_j / s_j once, not a
+            # division per product (128 divisions a sample otherwise, ~20 % of the step).
+            qh = th[j * W + b] / Q[(Q_S + j) * W + b]
+            fx[b] = fx[b] + phix[j * W + b] * qh
+            fy[b] = fy[b] + phiy[j * W + b] * qh
+            zqx[b] = zqx[b] + zx[j * W + b] * qh
+            zqy[b] = zqy[b] + zy[j * W + b] * qh
+    # The same filter driven by psi^T q_hat: e + H[psi^T q_hat] - H[psi]^T q_hat equals
+    # H[psi]^T q_err exactly, without assuming the estimates move slowly (swapping lemma).
+    for b in range(W):
+        error_filter(Q + b, th + b, X + S_AUG * W + b, W, r0, fx[b], fy[b], dX + S_AUG * W + b,
+                     &outx[b], &outy[b])
+    if U.aug:
+        for b in range(W):
+            ex[b] = ex[b] + outx[b] - zqx[b]
+            ey[b] = ey[b] + outy[b] - zqy[b]
+    if U.filtered:
+        for j in range(8):
+            for b in range(W):
+                r[j * W + b] = (zx[j * W + b] * Q[Q_WX * W + b] * ex[b]
+                                + zy[j * W + b] * Q[Q_WY * W + b] * ey[b])
+    else:
+        for j in range(8):
+            for b in range(W):
+                r[j * W + b] = phix[j * W + b] * ex[b] + phiy[j * W + b] * ey[b]
+    for i in range(S_CLOCK * W, NS * W):
+        dX[i] = 0.0  # clock and held control change once per sample, outside the integrator
+
+    # Parameter update th' = S Gamma r (masked rows stay put). Row i's sum runs over j in order,
+    # as a dot product would, with the row index and the runs innermost.
+    for i in range(8 * W):
+        gr[i] = 0.0
+    for j in range(8):
+        for i in range(8):
+            for b in range(W):
+                gr[i * W + b] = gr[i * W + b] + G[(8 * i + j) * W + b] * r[j * W + b]
+    for i in range(8):
+        for b in range(W):
+            dX[(S_THETA + i) * W + b] = Q[(Q_SM + i) * W + b] * gr[i * W + b]
+
+
+cdef inline void lane_gamma_update(const Uniform* U, lanes* block, const double* Q,
+                                   const double* X, double* G) noexcept nogil:
+    # Least-squares (Kalman) form: Gamma - G M^-1 G^T + dt Q, on the upper triangle.
+    cdef int W = sizeof(lanes) // sizeof(double)
+    cdef double zx[8 * MAXW]
+    cdef double zy[8 * MAXW]
+    cdef double gx[8 * MAXW]
+    cdef double gy[8 * MAXW]
+    cdef double u[8 * MAXW]
+    cdef double v[8 * MAXW]
+    cdef double a[MAXW]
+    cdef double bb[MAXW]
+    cdef double c[MAXW]
+    cdef double ia[MAXW]
+    cdef double ib[MAXW]
+    cdef double ic[MAXW]
+    cdef double fade[MAXW]
+    cdef double det
+    cdef int i, j, b, r0 = 0 if U.meas_pos else 2
+    for j in range(8):
+        for b in range(W):
+            zx[j * W + b] = X[(S_EPS + 4 * j + r0) * W + b]
+            zy[j * W + b] = X[(S_EPS + 4 * j + r0 + 1) * W + b]
+    # G = Gamma Z^T, each entry summed over j in order, i innermost (see lane_rhs).
+    for i in range(8 * W):
+        gx[i] = 0.0
+        gy[i] = 0.0
+    for j in range(8):
+        for i in range(8):
+            for b in range(W):
+                gx[i * W + b] = gx[i * W + b] + G[(8 * i + j) * W + b] * zx[j * W + b]
+                gy[i * W + b] = gy[i * W + b] + G[(8 * i + j) * W + b] * zy[j * W + b]
+    for b in range(W):
+        a[b] = 1.0 / (Q[Q_WX * W + b] * U.dt)
+        c[b] = 1.0 / (Q[Q_WY * W + b] * U.dt)
+        bb[b] = 0.0
+    for j in range(8):
+        for b in range(W):
+            a[b] = a[b] + zx[j * W + b] * gx[j * W + b]
+            bb[b] = bb[b] + zx[j * W + b] * gy[j * W + b]
+            c[b] = c[b] + zy[j * W + b] * gy[j * W + b]
+    for b in range(W):
+        det = a[b] * c[b] - bb[b] * bb[b]
+        ia[b] = c[b] / det
+        ib[b] = -bb[b] / det
+        ic[b] = a[b] / det
+    # Early information is gathered with 20 %-wrong estimates and is biased; process noise on
+    # the constant parameters forgets it, and fades so the estimates settle (Omega keeps its
+    # own). The fading restarts at a detected change (S_TRESET).
+    for b in range(W):
+        if Q[Q_QDECAY * W + b] > 0:
+            fade[b] = exp(-(X[S_CLOCK * W + b] - X[S_TRESET * W + b]) / Q[Q_QDECAY * W + b])
+        else:
+            fade[b] = 1.0
+    # M^-1 G^T, once per column: the correction of (i, j) is gx_i u_j + gy_i v_j.
+    for j in range(8):
+        for b in range(W):
+            u[j * W + b] = ia[b] * gx[j * W + b] + ib[b] * gy[j * W + b]
+            v[j * W + b] = ib[b] * gx[j * W + b] + ic[b] * gy[j * W + b]
+    for i in range(8):
+        for j in range(i, 8):
+            for b in range(W):
+                G[(8 * i + j) * W + b] = G[(8 * i + j) * W + b] - (
+                    gx[i * W + b] * u[j * W + b] + gy[i * W + b] * v[j * W + b])
+        if i > 0:
+            for b in range(W):
+                G[9 * i * W + b] = G[9 * i * W + b] + U.dt * Q[(Q_Q + i) * W + b] * fade[b]
+        else:
+            for b in range(W):
+                G[b] = G[b] + U.dt * Q[Q_Q * W + b] * 1.0
+        for j in range(i + 1, 8):
+            for b in range(W):
+                G[(8 * j + i) * W + b] = G[(8 * i + j) * W + b]
+
+
+cdef inline void lane_rk4(const Uniform* U, lanes* block, const double* Q, double* X,
+                          const double* wc, const double* I, const double* N, const double* G,
+                          double* k1, double* k2, double* k3, double* k4,
+                          double* tmp) noexcept nogil:
+    # One classical RK4 sub-step of every run; I holds the three instants' inputs (4 rows each).
+    cdef int W = sizeof(lanes) // sizeof(double)
+    cdef int m, n = S_CLOCK * W
+    cdef double h = U.h
+    # Entries from S_CLOCK on (clock, held control, delay line, detector) have a zero
+    # derivative inside RK4: they are copied once, not combined four times.
+    for m in range(n, NS * W):
+        tmp[m] = X[m]
+    lane_rhs(U, block, Q, X, wc, I, N, G, k1)
+    for m in range(n):
+        tmp[m] = X[m] + 0.5 * h * k1[m]
+    lane_rhs(U, block, Q, tmp, wc, I + 4 * W, N, G, k2)
+    for m in range(n):
+        tmp[m] = X[m] + 0.5 * h * k2[m]
+    lane_rhs(U, block, Q, tmp, wc, I + 4 * W, N, G, k3)
+    for m in range(n):
+        tmp[m] = X[m] + h * k3[m]
+    lane_rhs(U, block, Q, tmp, wc, I + 8 * W, N, G, k4)
+    for m in range(n):
+        X[m] = X[m] + h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
+
+
+cdef struct Batch:
+    # A batch's inputs and outputs, run by run (pointers at run 0; strides in doubles).
+    const Params* par
+    const double* exo
+    Py_ssize_t exo_run, exo_row
+    const double* noise
+    Py_ssize_t noise_run, noise_row
+    double* state
+    double* gamma
+    double* trace          # NULL: no trace
+    Py_ssize_t trace_run, trace_row, trace_col
+    Py_ssize_t n
+    int decimate
+    int* status
+    Py_ssize_t* steps
+
+
+cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b0) noexcept nogil:
+    # Runs b0 .. b0 + W - 1 of the batch, in lockstep over its samples. block is the
+    # workspace (BLOCK_ENTRIES entries of W runs); a run that diverges is frozen (its state and
+    # status kept as of that sample) while the others go on.
+    cdef int W = sizeof(lanes) // sizeof(double)
+    cdef double* X = &block[0].v[0]
+    cdef double* G = X + NS * W
+    cdef double* k1 = G + NTHETA * NTHETA * W
+    cdef double* k2 = k1 + NS * W
+    cdef double* k3 = k2 + NS * W
+    cdef double* k4 = k3 + NS * W
+    cdef double* tmp = k4 + NS * W
+    cdef double* Q = tmp + NS * W
+    cdef double wc[MAXW]
+    cdef double N[2 * MAXW]
+    cdef double I[12 * MAXW]
+    cdef const double* exo[MAXW]
+    cdef const double* noise[MAXW]
+    cdef const double* e
+    cdef double* x
+    cdef double* q
+    cdef double* row
+    cdef double zx, zy, ux, uy
+    cdef bint live[MAXW]
+    cdef int b, i, s, st, nlive = W, sub = U.sub
+    cdef Py_ssize_t k, rb
+    for b in range(W):
+        rb = b0 + b
+        fill_lane(&B.par[rb], Q + b, W)
+        exo[b] = B.exo + rb * B.exo_run
+        noise[b] = B.noise + rb * B.noise_run
+        live[b] = True
+        B.status[rb] = STATUS_OK
+        B.steps[rb] = 0
+        for i in range(NS):
+            X[i * W + b] = B.state[rb * NS + i]
+        for i in range(NTHETA * NTHETA):
+            G[i * W + b] = B.gamma[rb * NTHETA * NTHETA + i]
+
+    for k in range(B.n):
+        # What happens once per sample, run by run: the reading, the sampled controller, the
+        # trace row, the change detector.
+        for b in range(W):
+            x = X + b
+            q = Q + b
+            e = exo[b] + 2 * k * sub * B.exo_row
+            wc[b] = carousel_rate(q, W, x[S_CLOCK * W])
+            read_sensor(U, q, x, W, noise[b][k * B.noise_row], noise[b][k * B.noise_row + 1], &zx, &zy)
+            if U.sampled:
+                # A digital observer compares the reading with its estimate at the same
+                # instant, and the DAC gets this sample's u.
+                N[b] = zx - (x[4 * W] if U.meas_pos else x[6 * W])
+                N[W + b] = zy - (x[5 * W] if U.meas_pos else x[7 * W])
+                sample_control(U, q, x, W, wc[b], e[1], e[2])
+            else:
+                N[b] = noise[b][k * B.noise_row]
+                N[W + b] = noise[b][k * B.noise_row + 1]
+            if B.trace != NULL and k % B.decimate == 0 and live[b]:
+                row = B.trace + (b0 + b) * B.trace_run + (k // B.decimate) * B.trace_row
+                for i in range(T_UX):
+                    row[i * B.trace_col] = x[i * W]  # the state's first T_UX entries (contract.h)
+                control(U, q, x, W, wc[b], e[1], e[2], &ux, &uy)
+                row[T_UX * B.trace_col] = ux
+                row[T_UY * B.trace_col] = uy
+                row[T_ZX * B.trace_col] = zx
+                row[T_ZY * B.trace_col] = zy
+            if change_detected(U, q, x, W, zx, zy):
+                for i in range(8):
+                    G[9 * i * W + b] = G[9 * i * W + b] + Q[(Q_RESET + i) * W + b]
+        if U.gain_ls:
+            lane_gamma_update(U, block, Q, X, G)
+        for s in range(sub):
+            # The stages' inputs: Omega, Omega' (from the parabola through the three instants,
+            # exact for a quadratic), bx, by at the sub-step's start, middle and end.
+            for b in range(W):
+                e = exo[b] + 2 * (k * sub + s) * B.exo_row
+                for i in range(3):
+                    I[4 * i * W + b] = e[i * B.exo_row]
+                    I[(4 * i + 2) * W + b] = e[i * B.exo_row + 1]
+                    I[(4 * i + 3) * W + b] = e[i * B.exo_row + 2]
+                I[W + b] = (-3.0 * I[b] + 4.0 * I[4 * W + b] - I[8 * W + b]) / U.h
+                I[5 * W + b] = (I[8 * W + b] - I[b]) / U.h
+                I[9 * W + b] = (I[b] - 4.0 * I[4 * W + b] + 3.0 * I[8 * W + b]) / U.h
+            lane_rk4(U, block, Q, X, wc, I, N, G, k1, k2, k3, k4, tmp)
+        for b in range(W):
+            X[S_CLOCK * W + b] = X[S_CLOCK * W + b] + U.dt
+            if not live[b]:
+                continue
+            rb = b0 + b
+            B.steps[rb] = k + 1
+            st = check(Q + b, X + b, G + b, W)
+            if st != STATUS_OK:
+                B.status[rb] = st
+                live[b] = False
+                nlive -= 1
+                save_run(X + b, G + b, W, B.state + rb * NS, B.gamma + rb * NTHETA * NTHETA)
+        if nlive == 0:
+            break
+    for b in range(W):
+        if live[b]:
+            rb = b0 + b
+            save_run(X + b, G + b, W, B.state + rb * NS, B.gamma + rb * NTHETA * NTHETA)
+
+
+cdef inline void save_run(const double* X, const double* G, int w, double* state,
+                          double* gamma) noexcept nogil:
+    cdef int i
+    for i in range(NS):
+        state[i] = X[i * w]
+    for i in range(NTHETA * NTHETA):
+        gamma[i] = G[i * w]
+
+
+cdef bint check_inputs(int sub, const double[:, :] exo, const double[:, :] noise,
                        double[:, :] trace, int decimate) except -1:
-    # The shapes both entry points need; returns whether a trace is recorded.
+    # The shapes every entry point needs, of one run; returns whether a trace is recorded.
     cdef Py_ssize_t n = noise.shape[0]
     if sub < 1 or decimate < 1:
         raise ValueError("sub-steps and decimation must be >= 1")
@@ -428,6 +819,93 @@ cdef inline double now() noexcept nogil:
     return ts.tv_sec + 1e-9 * ts.tv_nsec
 
 
+# The widest block simulate_batch uses unless told: the width that was fastest per run on the
+# reference machine (docs/performance.md, benchmarks/bench_sweep.py --kernel).
+DEFAULT_BLOCK = 2
+
+
+def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
+                   double[:, ::1] state, double[:, ::1] gamma, double[:, :, :] trace, int decimate,
+                   int block=DEFAULT_BLOCK):
+    """Advance a batch of runs of one structure by ``noise.shape[1]`` samples, in lockstep.
+
+    Run b is what :func:`simulate` does with ``p[b]``, ``exo[b]``, ``noise[b]``, ``state[b]``,
+    ``gamma[b]`` and ``trace[b]``, bit for bit (``docs/kernel.md``, "Batches"). The runs must
+    share their flags, sample period and sub-steps (ValueError otherwise). ``trace`` is
+    ``(B, rows, NT)`` with any strides, or ``(B, 0, NT)``; ``exo`` and ``noise`` need
+    contiguous rows only, so runs of one rate profile can share one ``exo`` broadcast over the
+    batch (``np.broadcast_to``). A run that diverges stops alone:
+    its state is kept as of that sample, the others go on. ``block`` is the widest block of
+    runs stepped side by side (1, 2, 4 or 8); the width changes no result, only the speed.
+    Returns ``(status, steps, kernel_seconds)``: two arrays of B entries and the batch's
+    kernel time.
+    """
+    cdef const Params[::1] par = read_records(p, False)
+    cdef Py_ssize_t nb = par.shape[0], n = noise.shape[1], b
+    cdef Uniform U = uniform_of(&par[0])
+    cdef Uniform Ub
+    if (exo.shape[0] != nb or noise.shape[0] != nb or state.shape[0] != nb or gamma.shape[0] != nb
+            or trace.shape[0] != nb):
+        raise ValueError(f"exo, noise, state, gamma and trace must hold {nb} runs")
+    if state.shape[1] != NS or gamma.shape[1] != NTHETA * NTHETA:
+        raise ValueError(f"state must have {NS} entries and gamma {NTHETA * NTHETA}")
+    if exo.strides[2] != sizeof(double) or noise.strides[2] != sizeof(double):
+        raise ValueError("the rows of exo and noise must be contiguous")
+    for b in range(nb):
+        Ub = uniform_of(&par[b])
+        if not same_structure(&U, &Ub):
+            raise ValueError(f"run {b} of the batch differs in structure (flags, dt, sub) from run 0")
+    if block not in (1, 2, 4, 8):
+        raise ValueError(f"block must be 1, 2, 4 or 8, got {block}")
+    cdef bint record = check_inputs(U.sub, exo[0], noise[0], trace[0], decimate)
+    status = np.zeros(nb, dtype=np.intc)
+    steps = np.zeros(nb, dtype=np.intp)
+    cdef int[::1] status_v = status
+    cdef Py_ssize_t[::1] steps_v = steps
+    cdef Batch B
+    B.par = &par[0]
+    B.exo = &exo[0, 0, 0]
+    B.exo_run = exo.strides[0] // sizeof(double)
+    B.exo_row = exo.strides[1] // sizeof(double)
+    B.noise = &noise[0, 0, 0]
+    B.noise_run = noise.strides[0] // sizeof(double)
+    B.noise_row = noise.strides[1] // sizeof(double)
+    B.state = &state[0, 0]
+    B.gamma = &gamma[0, 0]
+    B.trace = &trace[0, 0, 0] if record else NULL
+    B.trace_run = trace.strides[0] // sizeof(double)
+    B.trace_row = trace.strides[1] // sizeof(double)
+    B.trace_col = trace.strides[2] // sizeof(double)
+    B.n = n
+    B.decimate = decimate
+    B.status = &status_v[0]
+    B.steps = &steps_v[0]
+    cdef double* ws = <double*>malloc(BLOCK_ENTRIES * MAXW * sizeof(double))
+    if ws == NULL:
+        raise MemoryError()
+    cdef double t_start, t_end
+    cdef Py_ssize_t b0 = 0
+    with nogil:
+        t_start = now()
+        # Blocks of 8, 4, 2, 1 (no wider than block): every run in a block of a known width.
+        while b0 < nb:
+            if nb - b0 >= 8 and block >= 8:
+                run_block(<lane8*>ws, &U, &B, b0)
+                b0 += 8
+            elif nb - b0 >= 4 and block >= 4:
+                run_block(<lane4*>ws, &U, &B, b0)
+                b0 += 4
+            elif nb - b0 >= 2 and block >= 2:
+                run_block(<lane2*>ws, &U, &B, b0)
+                b0 += 2
+            else:
+                run_block(<lane1*>ws, &U, &B, b0)
+                b0 += 1
+        t_end = now()
+    free(ws)
+    return status, steps, t_end - t_start
+
+
 def simulate(p, const double[:, ::1] exo, const double[:, ::1] noise,
              double[::1] state, double[::1] gamma, double[:, :] trace, int decimate):
     """Advance the closed loop by ``noise.shape[0]`` samples; see ``docs/kernel.md``.
@@ -435,81 +913,24 @@ def simulate(p, const double[:, ::1] exo, const double[:, ::1] noise,
     ``p`` is one ``PARAMS_DTYPE`` record (``gyrocli.kernel.inputs.kernel_inputs``). ``state``
     (``NS``) and ``gamma`` (64) are updated in place, so consecutive calls continue a run.
     ``trace`` may have any strides: a Fortran-ordered array gives each signal contiguous.
-    Returns ``(status, steps_done, kernel_seconds)``.
+    Returns ``(status, steps_done, kernel_seconds)``. A batch of one of
+    :func:`simulate_batch`: the same code.
     """
-    cdef Params par = read_params(p)
+    records = np.asarray(p).reshape(-1)
+    read_records(records, True)
     if state.shape[0] != NS or gamma.shape[0] != NTHETA * NTHETA:
         raise ValueError(f"state must have {NS} entries and gamma {NTHETA * NTHETA}")
-    cdef Model P = make_model(&par)
-    cdef Py_ssize_t n = noise.shape[0]
-    cdef bint record = check_inputs(P.p.sub, exo, noise, trace, decimate)
-
-    cdef double X[NS]
-    cdef double G[NTHETA * NTHETA]
-    cdef double k1[NS]
-    cdef double k2[NS]
-    cdef double k3[NS]
-    cdef double k4[NS]
-    cdef double tmp[NS]
-    cdef double ux, uy, nx, ny, zx, zy, t_start, t_end
-    cdef Py_ssize_t k, i, row = 0, steps = 0
-    cdef int status = STATUS_OK, s
-    cdef const double* e
-    for i in range(NS):
-        X[i] = state[i]
-    for i in range(NTHETA * NTHETA):
-        G[i] = gamma[i]
-
-    with nogil:
-        t_start = now()
-        for k in range(n):
-            e = &exo[2 * k * P.p.sub, 0]
-            read_sensor(&P, X, noise[k, 0], noise[k, 1], &zx, &zy)
-            if P.p.sampled:
-                # A digital observer compares the reading with its estimate at the same
-                # instant, and the DAC gets this sample's u.
-                nx = zx - (X[4] if P.p.meas_pos else X[6])
-                ny = zy - (X[5] if P.p.meas_pos else X[7])
-                sample_control(&P, X, e[1], e[2])
-            else:
-                nx = noise[k, 0]
-                ny = noise[k, 1]
-            if record and k % decimate == 0:
-                for i in range(T_UX):
-                    trace[row, i] = X[i]  # the state's first T_UX entries (contract.h)
-                control(&P, X, e[1], e[2], &ux, &uy)
-                trace[row, T_UX] = ux
-                trace[row, T_UY] = uy
-                trace[row, T_ZX] = zx
-                trace[row, T_ZY] = zy
-                row += 1
-            if change_detected(&P, X, zx, zy):
-                for i in range(8):
-                    G[9 * i] = G[9 * i] + P.reset[i]
-            if P.p.gain_ls:
-                gamma_update(&P, X, G)
-            for s in range(P.p.sub):
-                e = &exo[2 * (k * P.p.sub + s), 0]
-                rk4(&P, X, e, e + 3, e + 6, nx, ny, G, k1, k2, k3, k4, tmp)
-            X[S_CLOCK] = X[S_CLOCK] + P.p.dt
-            steps = k + 1
-            status = check(&P, X, G)
-            if status != STATUS_OK:
-                break
-        t_end = now()
-
-    for i in range(NS):
-        state[i] = X[i]
-    for i in range(NTHETA * NTHETA):
-        gamma[i] = G[i]
-    return status, steps, t_end - t_start
+    status, steps, seconds = simulate_batch(
+        records, np.asarray(exo)[None], np.asarray(noise)[None], np.asarray(state)[None],
+        np.asarray(gamma)[None], np.asarray(trace)[None], decimate)
+    return int(status[0]), int(steps[0]), seconds
 
 
 # =============================================================================================
 # Extended Kalman filter observer (observer.kind: ekf). Specified in docs/kernel.md, section
-# "EKF observer"; the plain-NumPy twin is tests/reference_ekf.py. Everything above this line
-# is the Lyapunov path and is shared unchanged: Params, control/feedback (eq. 5),
-# sample_control and quantize.
+# "EKF observer"; the plain-NumPy twin is tests/reference_ekf.py. It shares the one-run
+# step functions above (control/feedback of eq. 5, sample_control, quantize, the plant), as a
+# run of width 1; it runs one run at a time.
 # =============================================================================================
 
 cdef struct Ekf:
@@ -538,16 +959,17 @@ cdef Ekf make_ekf(const Params* p):
     return E
 
 
-cdef inline void ekf_rhs(const Model* P, const Ekf* E, const double* W, double om,
-                         double omdot, double bx, double by, double* dY) noexcept nogil:
+cdef inline void ekf_rhs(const Uniform* U, const double* q, const Ekf* E, const double* W,
+                         double wc, double om, double omdot, double bx, double by,
+                         double* dY) noexcept nogil:
     # Derivatives of Y = [plant x, y, vx, vy, mean x, y, vx, vy, Omega]: the true plant
     # (eq. 1) and the filter's model of it (eq. 3 without the innovation terms), with the
     # control of eq. 5 on the mean; Omega-hat moves with Omega'-hat (13 states). W is a
     # full-layout state (control() reads the estimates there).
     cdef const double* th = W + S_THETA
     cdef double ux, uy
-    control(P, W, bx, by, &ux, &uy)
-    plant(P, W, om, omdot, ux, uy, dY)
+    control(U, q, W, 1, wc, bx, by, &ux, &uy)
+    plant(U, q, W, 1, om, omdot, ux, uy, dY)
     dY[4] = W[6]
     dY[5] = W[7]
     dY[6] = (-th[1] * W[4] - th[3] * W[5] - th[4] * W[6] - th[6] * W[7]
@@ -557,31 +979,32 @@ cdef inline void ekf_rhs(const Model* P, const Ekf* E, const double* W, double o
     dY[8] = W[S_OMDOT] if E.n == NE else 0.0
 
 
-cdef inline void ekf_rk4(const Model* P, const Ekf* E, double* X, double* W,
-                         const double* e0, const double* e1, const double* e2) noexcept nogil:
+cdef inline void ekf_rk4(const Uniform* U, const double* q, const Ekf* E, double* X, double* W,
+                         double wc, const double* e0, const double* e1,
+                         const double* e2) noexcept nogil:
     # One classical RK4 sub-step of the 9 integrated entries of X (plant, mean, Omega-hat);
     # the other estimates are constant between samples. W must hold X's other entries.
     cdef double k1[9]
     cdef double k2[9]
     cdef double k3[9]
     cdef double k4[9]
-    cdef double h = P.h
+    cdef double h = U.h
     cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
     cdef double d1 = (e2[0] - e0[0]) / h
     cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
     cdef int i
     for i in range(9):
         W[i] = X[i]
-    ekf_rhs(P, E, W, e0[0], d0, e0[1], e0[2], k1)
+    ekf_rhs(U, q, E, W, wc, e0[0], d0, e0[1], e0[2], k1)
     for i in range(9):
         W[i] = X[i] + 0.5 * h * k1[i]
-    ekf_rhs(P, E, W, e1[0], d1, e1[1], e1[2], k2)
+    ekf_rhs(U, q, E, W, wc, e1[0], d1, e1[1], e1[2], k2)
     for i in range(9):
         W[i] = X[i] + 0.5 * h * k2[i]
-    ekf_rhs(P, E, W, e1[0], d1, e1[1], e1[2], k3)
+    ekf_rhs(U, q, E, W, wc, e1[0], d1, e1[1], e1[2], k3)
     for i in range(9):
         W[i] = X[i] + h * k3[i]
-    ekf_rhs(P, E, W, e2[0], d2, e2[1], e2[2], k4)
+    ekf_rhs(U, q, E, W, wc, e2[0], d2, e2[1], e2[2], k4)
     for i in range(9):
         X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         W[i] = X[i]
@@ -622,7 +1045,7 @@ cdef inline void ekf_update(const Ekf* E, double* X, double zx, double zy,
             C[NE * j + i] = v
 
 
-cdef inline void ekf_propagate(const Model* P, const Ekf* E, const double* X,
+cdef inline void ekf_propagate(const Uniform* U, const Ekf* E, const double* X,
                                double ux, double uy, double alpha, double* C) noexcept nogil:
     # C <- alpha Phi C Phi^T + Q dt over one sample, Phi = I + F dt + F^2 dt^2 / 2 with the
     # Jacobian F of the filter's model at the mean and the control of the sample instant (in
@@ -632,7 +1055,7 @@ cdef inline void ekf_propagate(const Model* P, const Ekf* E, const double* X,
     cdef const double* s = E.s
     cdef const double* th = X + S_THETA
     cdef int n = E.n, i, j, k
-    cdef double dt = P.p.dt, hdt2 = 0.5 * P.p.dt * P.p.dt
+    cdef double dt = U.dt, hdt2 = 0.5 * U.dt * U.dt
     cdef double f2[NE]
     cdef double f3[NE]
     cdef double M[4 * NE]
@@ -711,7 +1134,7 @@ cdef inline void ekf_propagate(const Model* P, const Ekf* E, const double* X,
             C[NE * j + i] = C[NE * i + j]
 
 
-cdef inline int ekf_check(const Model* P, const Ekf* E, const double* X,
+cdef inline int ekf_check(const double* q, const Ekf* E, const double* X,
                           const double* C) noexcept nogil:
     cdef int i
     for i in range(NS):
@@ -720,8 +1143,8 @@ cdef inline int ekf_check(const Model* P, const Ekf* E, const double* X,
     for i in range(E.n):
         if not isfinite(C[(NE + 1) * i]):
             return STATUS_NONFINITE
-    if (fabs(X[0]) > P.p.runaway or fabs(X[1]) > P.p.runaway
-            or fabs(X[4]) > P.p.runaway or fabs(X[5]) > P.p.runaway):
+    if (fabs(X[0]) > q[Q_RUNAWAY] or fabs(X[1]) > q[Q_RUNAWAY]
+            or fabs(X[4]) > q[Q_RUNAWAY] or fabs(X[5]) > q[Q_RUNAWAY]):
         return STATUS_RUNAWAY
     return STATUS_OK
 
@@ -736,20 +1159,22 @@ def simulate_ekf(p, const double[:, ::1] exo, const double[:, ::1] noise,
     ``state`` and ``cov`` are updated in place. Returns ``(status, steps_done,
     kernel_seconds)``.
     """
-    cdef Params par = read_params(p)
-    cdef Model P = make_model(&par)
+    cdef Params par = read_records(p, True)[0]
+    cdef Uniform U = uniform_of(&par)
+    cdef double q[NQ]
+    fill_lane(&par, q, 1)
     cdef Ekf E = make_ekf(&par)
     if E.n != 12 and E.n != NE:
         raise ValueError(f"the filter order ekf_n must be 12 or 13, got {E.n}")
     if state.shape[0] != NS or cov.shape[0] != E.n * E.n:
         raise ValueError(f"state must have {NS} entries and cov {E.n * E.n}")
     cdef Py_ssize_t n = noise.shape[0]
-    cdef bint record = check_inputs(P.p.sub, exo, noise, trace, decimate)
+    cdef bint record = check_inputs(U.sub, exo, noise, trace, decimate)
 
     cdef double X[NS]
     cdef double W[NS]
     cdef double C[NE * NE]
-    cdef double ux, uy, zx, zy, alpha, t_start, t_end
+    cdef double ux, uy, zx, zy, alpha, wc, t_start, t_end
     cdef Py_ssize_t k, i, j, row = 0, steps = 0
     cdef int status = STATUS_OK, s
     cdef const double* e
@@ -764,19 +1189,20 @@ def simulate_ekf(p, const double[:, ::1] exo, const double[:, ::1] noise,
     with nogil:
         t_start = now()
         for k in range(n):
-            e = &exo[2 * k * P.p.sub, 0]
+            e = &exo[2 * k * U.sub, 0]
             # 0. The reading of this sample instant (after the ADC in sampled mode).
-            read_sensor(&P, X, noise[k, 0], noise[k, 1], &zx, &zy)
+            wc = carousel_rate(q, 1, X[S_CLOCK])  # constant over the sample
+            read_sensor(&U, q, X, 1, noise[k, 0], noise[k, 1], &zx, &zy)
             # A detected change re-opens the Omega and parameter block of the covariance.
-            if change_detected(&P, X, zx, zy):
+            if change_detected(&U, q, X, 1, zx, zy):
                 for i in range(8):
-                    C[(NE + 1) * (4 + i)] = C[(NE + 1) * (4 + i)] + P.reset[i]
+                    C[(NE + 1) * (4 + i)] = C[(NE + 1) * (4 + i)] + q[Q_RESET + i]
             # 1. Measurement update of the mean and the covariance.
             ekf_update(&E, X, zx, zy, C)
             # 2. Sampled mode: the DAC gets the control computed from the updated estimate.
-            if P.p.sampled:
-                sample_control(&P, X, e[1], e[2])
-            control(&P, X, e[1], e[2], &ux, &uy)
+            if U.sampled:
+                sample_control(&U, q, X, 1, wc, e[1], e[2])
+            control(&U, q, X, 1, wc, e[1], e[2], &ux, &uy)
             if record and k % decimate == 0:
                 for i in range(T_UX):
                     trace[row, i] = X[i]  # the state's first T_UX entries (contract.h)
@@ -790,16 +1216,16 @@ def simulate_ekf(p, const double[:, ::1] exo, const double[:, ::1] noise,
                 alpha = E.alpha1 + (E.alpha0 - E.alpha1) * exp(-(X[S_CLOCK] - X[S_TRESET]) / E.fade_tau)
             else:
                 alpha = E.alpha0
-            ekf_propagate(&P, &E, X, ux, uy, alpha, C)
+            ekf_propagate(&U, &E, X, ux, uy, alpha, C)
             # 4. Plant and mean together, continuous control from the mean (or the DAC's u).
             for i in range(NS):
                 W[i] = X[i]
-            for s in range(P.p.sub):
-                e = &exo[2 * (k * P.p.sub + s), 0]
-                ekf_rk4(&P, &E, X, W, e, e + 3, e + 6)
-            X[S_CLOCK] = X[S_CLOCK] + P.p.dt
+            for s in range(U.sub):
+                e = &exo[2 * (k * U.sub + s), 0]
+                ekf_rk4(&U, q, &E, X, W, wc, e, e + 3, e + 6)
+            X[S_CLOCK] = X[S_CLOCK] + U.dt
             steps = k + 1
-            status = ekf_check(&P, &E, X, C)
+            status = ekf_check(q, &E, X, C)
             if status != STATUS_OK:
                 break
         t_end = now()

@@ -31,6 +31,23 @@ ESTIMATE_ROWS = slice(ROW["xh"], ROW["vyh"] + 1)  # their estimates
 CONTROL_READING_ROWS = slice(ROW["ux"], ROW["zy"] + 1)  # ux, uy, zx, zy
 # Where the true plant parameters go in the kernel's parameter vector.
 TRUE_PARAMETER_ENTRIES = [L.P_M, L.P_KXX, L.P_KYY, L.P_KXY, L.P_DXX, L.P_DYY, L.P_DXY]
+# The fields runs stepped in one kernel call must share (``_core.simulate_batch``).
+STRUCTURE_FIELDS = (
+    "controller_kind",
+    "meas_pos",
+    "centrifugal",
+    "angacc",
+    "gain_ls",
+    "filtered",
+    "aug",
+    "use_true",
+    "sampled",
+    "delay",
+    "predict",
+    "sinc",
+    "sub",
+    "dt",
+)
 
 
 def running_integral(carry: float, increments: np.ndarray) -> tuple[np.ndarray, float]:
@@ -181,37 +198,109 @@ class Kernel:
             true = plant_at(true, [], plant.drift, updated * dt)
         return true
 
+    @property
+    def lockstep(self) -> bool:
+        """Whether this run can share kernel calls with others (the Lyapunov observer)."""
+        return self._step is _core.simulate
+
+    def structure(self) -> tuple:
+        """What runs stepped in one kernel call share (``_core.simulate_batch``): the flags,
+        the sample period and the sub-steps."""
+        return tuple(self.p[name].item() for name in STRUCTURE_FIELDS)
+
     def advance(self, k0: int, n: int) -> Chunk:
         """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk."""
-        sc, dt, sub = self.sc, 1.0 / self.sc.simulation.sample_rate, self.sc.simulation.substeps
+        ahead = self._ahead(k0, n, exogenous(self.sc, k0, n))
+        trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
+        status, done, secs = self._step(self.p, ahead.exo, ahead.noise, self.state, self.gamma, trace, 1)
+        self.seconds += secs
+        return self._chunk(ahead, status, done, trace)
+
+    def _ahead(self, k0: int, n: int, exo: np.ndarray) -> _Ahead:
+        """The true plant put into the record, and the inputs drawn, for samples k0 .. k0 + n - 1."""
         true_phys = self.true_parameters(k0)
         self.p[TRUE_PARAMETER_ENTRIES] = tuple(true_phys[k] for k in PARAMETERS)  # fields of a record
-        exo = exogenous(sc, k0, n)
-        noise = draw_noise(self.rng, sc.noise.per_sample(sc.simulation.sample_rate), n)
+        noise = draw_noise(self.rng, self.sc.noise.per_sample(self.sc.simulation.sample_rate), n)
         # The carousel's rate as the kernel will apply it (the start-up fit may re-program it
         # for the next chunks, to park the orbit).
+        dt = 1.0 / self.sc.simulation.sample_rate
         turning = carousel_rates(self.p, (k0 + np.arange(n)) * dt)
-        trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
-        resets_before = self.state[L.S_NRESET]
-        status, done, secs = self._step(self.p, exo, noise, self.state, self.gamma, trace, 1)
-        self.seconds += secs
+        return _Ahead(k0, true_phys, exo, noise, turning, float(self.state[L.S_NRESET]))
+
+    def _chunk(self, ahead: _Ahead, status: int, done: int, trace: np.ndarray) -> Chunk:
+        """The chunk of what the kernel did with ``ahead`` (``trace``: samples x signals)."""
+        dt, sub = 1.0 / self.sc.simulation.sample_rate, self.sc.simulation.substeps
         # The kernel keeps only the last reset of the chunk.
-        reset_at = float(self.state[L.S_TRESET]) if self.state[L.S_NRESET] > resets_before else None
+        resets = self.state[L.S_NRESET] > ahead.resets_before
+        reset_at = float(self.state[L.S_TRESET]) if resets else None
         # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
-        om = exo[:, 0]
+        om = ahead.exo[:, 0]
         inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) * (dt / sub / 6.0)
         per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
         truth, self.truth_angle = running_integral(self.truth_angle, per_sample[:done])
         return Chunk(
-            k0,
+            ahead.k0,
             trace[:done].T,
-            true_phys,
+            ahead.true_phys,
             om[: 2 * done * sub : 2 * sub],
             truth,
-            turning[:done],
+            ahead.turning[:done],
             status,
             reset_at,
         )
+
+
+@dataclass
+class _Ahead:
+    """What a kernel call of one run needs besides its state, drawn before the call."""
+
+    k0: int
+    true_phys: dict[str, float]
+    exo: np.ndarray
+    noise: np.ndarray
+    turning: np.ndarray
+    resets_before: float
+
+
+def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
+    """Step samples k0 .. k0 + n - 1 of several runs of one structure in one kernel call
+    (``_core.simulate_batch``), each as ``Kernel.advance`` would alone, bit for bit.
+
+    Runs of the same rate profile and excitation share one ``exo`` array (a Monte Carlo over
+    seeds computes it once). One run, or an EKF run, is advanced on its own.
+    """
+    if len(kernels) == 1 or not all(k.lockstep for k in kernels):
+        return [k.advance(k0, n) for k in kernels]
+    shared: dict[str, np.ndarray] = {}
+    ahead = [k._ahead(k0, n, _shared_exogenous(shared, k.sc, k0, n)) for k in kernels]
+    count = len(kernels)
+    p = np.empty(count, dtype=L.PARAMS_DTYPE)
+    for b, k in enumerate(kernels):
+        p[b] = k.p
+    exo = np.broadcast_to(ahead[0].exo, (count, *ahead[0].exo.shape)) if len(shared) == 1 else None
+    if exo is None:
+        exo = np.stack([a.exo for a in ahead])
+    noise = np.stack([a.noise for a in ahead])
+    state = np.stack([k.state for k in kernels])
+    gamma = np.stack([k.gamma for k in kernels])
+    trace = np.empty((count, L.NT, n)).transpose(0, 2, 1)  # each run's trace.T has rows contiguous
+    status, done, secs = _core.simulate_batch(p, exo, noise, state, gamma, trace, 1)
+    chunks = []
+    for b, k in enumerate(kernels):
+        k.state[:] = state[b]  # in place: consumers hold the kernel's arrays
+        k.gamma[:] = gamma[b]
+        k.seconds += secs / count
+        chunks.append(k._chunk(ahead[b], int(status[b]), int(done[b]), trace[b]))
+    return chunks
+
+
+def _shared_exogenous(shared: dict[str, np.ndarray], sc: Scenario, k0: int, n: int) -> np.ndarray:
+    """``exogenous(sc, k0, n)``, computed once for every scenario of the same signals."""
+    sim = sc.simulation
+    key = repr((sc.rate, sc.excitation, sim.sample_rate, sim.substeps, sim.duration))
+    if key not in shared:
+        shared[key] = exogenous(sc, k0, n)
+    return shared[key]
 
 
 class RunContext:
@@ -281,21 +370,49 @@ def drive(
 ) -> RunEnd:
     """Start the consumers, step the kernel to the end (or until it stops), feed each chunk
     to every consumer in order, and return how the run ended."""
+    start(context, consumers)
+    return drive_together([context], [consumers], progress)[0]
+
+
+def start(context: RunContext, consumers: Sequence[Consumer]) -> None:
+    """Start a run's consumers (they may ask for chunk breaks)."""
     for consumer in consumers:
         consumer.start(context)
-    sim, n_total = context.scenario.simulation, context.n_total
-    ends = sorted(context.breaks | {n_total})
-    k0, steps, status = 0, 0, L.STATUS_OK
-    while k0 < n_total:
+
+
+def lockstep_key(context: RunContext) -> tuple | None:
+    """Runs with equal keys can be driven together (``drive_together``): one structure, one
+    length and the same chunk breaks; None for a run that is driven alone."""
+    kernel, sim = context.kernel, context.scenario.simulation
+    if not kernel.lockstep:
+        return None
+    return (kernel.structure(), context.n_total, sim.chunk_steps, tuple(sorted(context.breaks)))
+
+
+def drive_together(
+    contexts: Sequence[RunContext],
+    consumers: Sequence[Sequence[Consumer]],
+    progress: Callable[[float], None] | None = None,
+) -> list[RunEnd]:
+    """The chunk loop of started runs of one ``lockstep_key``, their kernels stepped
+    together (``advance_together``): each run gets the chunks it gets alone. A run that stops
+    (diverges) leaves the others going; returns how each ended."""
+    first = contexts[0]
+    sim, n_total = first.scenario.simulation, first.n_total
+    ends = sorted(first.breaks | {n_total})
+    steps, status = [0] * len(contexts), [L.STATUS_OK] * len(contexts)
+    going = list(range(len(contexts)))
+    k0 = 0
+    while k0 < n_total and going:
         # A chunk ends at the next parameter change, so events hit their exact sample.
         n = min(sim.chunk_steps, n_total - k0, next(c for c in ends if c > k0) - k0)
-        chunk = context.kernel.advance(k0, n)
-        for consumer in consumers:
-            consumer.add(chunk)
-        steps, status = k0 + chunk.n, chunk.status
+        chunks = advance_together([contexts[i].kernel for i in going], k0, n)
+        for i, chunk in zip(going, chunks):
+            for consumer in consumers[i]:
+                consumer.add(chunk)
+            steps[i], status[i] = k0 + chunk.n, chunk.status
+        going = [i for i in going if status[i] == L.STATUS_OK]
         if progress is not None:
-            progress(steps / n_total)
-        if status != L.STATUS_OK:
-            break
+            progress((k0 + n) / n_total)
         k0 += n
-    return RunEnd(status, steps, context.kernel.seconds)
+    return [RunEnd(status[i], steps[i], c.kernel.seconds) for i, c in enumerate(contexts)]
