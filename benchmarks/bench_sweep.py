@@ -1,34 +1,57 @@
-"""Sweep throughput and overheads on the paper's case (1 s, 200 k steps, traces off).
+"""Sweep throughput, its overheads and the kernel's speed on the paper's case (1 s, 200 k steps, traces off).
 
-    python benchmarks/bench_sweep.py [--runs 24] [--rounds 3] [--skip-dask]
+    python benchmarks/bench_sweep.py [--runs 24] [--rounds 3] [--batches 1,2,4,8,16] [--skip-dask]
+    python benchmarks/bench_sweep.py --kernel-only
 
-1. Per-run overhead beyond the kernel, from the 1-worker sweep's records: each run is
-   :func:`gyrocli.batch.sweep.execute` in a worker process (validate the scenario, simulate, write
-   the metrics-only HDF5 file); the overhead is its time minus the kernel's own
+0. The machine: CPU model, clock and SIMD width from ``/proc/cpuinfo``, the load average before
+   and after (the machine may be shared: figures taken under load are marked so).
+1. The kernel per core, batch sizes 1, 2, 4, 8, 16 (``_core.simulate_batch``, a Monte Carlo
+   over seeds of the paper's case, ``--kernel-samples`` samples, best of ``--rounds`` by this
+   thread's CPU time, so time the scheduler gives other processes is not counted): ns per run
+   and sample, what that makes in runs/s per core for the 1 s run, and the arithmetic rate,
+   GFLOP/s, against the core's peak. The floating-point operations of a sample are counted
+   from the step in ``gyrocli/kernel/_core.pyx`` (:func:`flops_per_sample`); the peak is the
+   clock times the doubles per vector times two vector pipes times two for FMA (Zen 2/3,
+   Skylake and later have two FMA pipes per core), from the CPU's flags.
+2. Per-run overhead beyond the kernel, from the 1-worker sweep's records: each run is
+   :func:`gyrocli.batch.execute.execute` in a worker process (validate the scenario, simulate,
+   write the metrics-only HDF5 file); the overhead is its time minus the kernel's own
    ``kernel_seconds``, relative to the kernel.
-2. Throughput of local processes, 1 and 2 workers: ``run_sweep`` over ``--runs`` seeds.
-   "steady" counts the runs after the first wave over the time they took (no pool start-up);
-   "end to end" includes start-up. Scaling efficiency = rate(2) / (2 rate(1)).
-3. Dask LocalCluster (2 worker processes, 1 thread each): start-up, throughput, and the
+3. Throughput of local processes, 1 and 2 workers, one run per task (today's path):
+   ``run_sweep`` over ``--runs`` seeds. "steady" counts the runs after the first wave over the
+   time they took (no pool start-up); "end to end" includes start-up. Scaling efficiency =
+   rate(2) / (2 rate(1)). Then 1 worker with the runs sent ``--batches`` at a time
+   (``run_sweep(batch=...)``: simulated in lockstep), end to end, against one at a time.
+4. Dask LocalCluster (2 worker processes, 1 thread each): start-up, throughput, and the
    overhead per run against the process pool, ``workers * (1/rate_dask - 1/rate_pool)``.
 
-All executors must give bit-identical metrics (timing aside); the script counts differences.
+All executors and batch sizes must give bit-identical metrics (timing aside); the script
+counts differences.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from gyrocli.analysis.metrics import flatten
 from gyrocli.batch.sweep import load_sweep, run_sweep
+from gyrocli.kernel import _core
+from gyrocli.kernel import layout as L
+from gyrocli.kernel.inputs import kernel_inputs
+from gyrocli.pipeline.signals import draw_noise, exogenous, noise_stream
+from gyrocli.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "configs" / "paper.yaml"
 TIMING = ("wall_seconds", "kernel_seconds", "output")
 
 
@@ -42,13 +65,116 @@ TINY = {
 }
 
 
+def flops_per_sample(sub: int = 1) -> int:
+    """Floating-point operations (add, subtract, multiply, divide; negations, copies and
+    comparisons not counted) of one sample of the paper's case, counted from ``_core.pyx``:
+    continuous control, velocity measured, the filtered regressor on the augmented error,
+    least-squares gain, no carousel, no detector."""
+    stage = (
+        21
+        + 2  # eq. 5 on the estimates (1/m-hat, two rows of 10), plus beta
+        + 24  # the plant, eq. 1: two rows of 12
+        + 4
+        + 32  # the innovation; the observer, eqs. 3-4 (2 + 2 + 14 + 14)
+        + 18  # the regressors, scaled and masked
+        + 9 * 30  # nine copies of the error dynamics: eight regressor filters, the augmented error
+        + 8 * 9  # q_hat_j = th_j / s_j and the sums psi^T q_hat, Z q_hat
+        + 4
+        + 8 * 5  # the augmented error; r = Z^T W e
+        + 2 * 64
+        + 8  # th' = S Gamma r
+    )
+    combine = 13 * L.S_CLOCK  # RK4's three stage points (2 each) and its final sum (7), per entry
+    omega_dot = 12  # Omega' at the three instants
+    gamma_update = 532  # Gamma Z^T (256), M, its inverse, the fading (60), M^-1 G^T (48), the update (168)
+    return sub * (4 * stage + combine + omega_dot) + gamma_update + 3  # + reading, clock
+
+
+def cpu() -> dict:
+    """Model, clock (GHz), doubles per vector, FMA and the estimated peak (GFLOP/s per core)."""
+    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
+
+    def field(name: str) -> str:
+        m = re.search(rf"^{name}\s*:\s*(.*)$", text, re.M)
+        return m.group(1) if m else ""
+
+    flags = set(field("flags").split())
+    ghz = float(field("cpu MHz") or 0.0) / 1e3
+    width = 8 if "avx512f" in flags else 4 if "avx2" in flags else 2
+    fma = 2 if "fma" in flags else 1
+    return {
+        "model": field("model name") or "unknown",
+        "ghz": ghz,
+        "width": width,
+        "fma": fma == 2,
+        "peak": ghz * width * 2 * fma,  # two vector pipes per core
+        "baseline_peak": ghz * 2 * 2,  # what the baseline x86-64 build can issue: SSE2, no FMA
+    }
+
+
+def load_note() -> str:
+    one, five, _ = os.getloadavg()
+    cores = os.cpu_count() or 1
+    note = f"load average {one:.2f} (1 min), {five:.2f} (5 min) on {cores} cores"
+    return note + (" - the machine was busy: figures are pessimistic" if one > 0.5 * cores else "")
+
+
+def kernel_inputs_of(batch: int, n: int) -> tuple:
+    """``batch`` seeds of the paper's case, the first n samples, as simulate_batch takes them."""
+    sc = load_scenario(PAPER)[0]
+    p, state, gamma = kernel_inputs(sc)
+    records = np.empty(batch, dtype=_core.PARAMS_DTYPE)
+    records[:] = p
+    exo = np.broadcast_to(exogenous(sc, 0, n), (batch, 2 * n * sc.simulation.substeps + 1, 3))
+    sigma = sc.noise.per_sample(sc.simulation.sample_rate)
+    noise = np.stack([draw_noise(noise_stream(seed), sigma, n) for seed in range(batch)])
+    return records, exo, noise, np.tile(state, (batch, 1)), np.tile(gamma, (batch, 1))
+
+
+def time_kernel(batch: int, n: int, rounds: int, block: int) -> float:
+    """Best thread-CPU seconds per run and sample of simulate_batch, recording the full trace
+    as the pipeline does."""
+    best = float("inf")
+    for _ in range(rounds):
+        records, exo, noise, state, gamma = kernel_inputs_of(batch, n)
+        trace = np.empty((batch, L.NT, n)).transpose(0, 2, 1)
+        t0 = time.thread_time()
+        status, _, _ = _core.simulate_batch(records, exo, noise, state, gamma, trace, 1, block)
+        best = min(best, (time.thread_time() - t0) / (batch * n))
+        assert not status.any(), "the paper's case diverged"
+    return best
+
+
+def kernel_report(batches: list[int], n: int, rounds: int) -> None:
+    info = cpu()
+    flops = flops_per_sample()
+    sim = load_scenario(PAPER)[0].simulation
+    samples = int(round(sim.duration * sim.sample_rate))
+    print(
+        f"CPU: {info['model']}, {info['ghz']:.2f} GHz, {info['width']} doubles per vector"
+        f"{', FMA' if info['fma'] else ''}: peak {info['peak']:.1f} GFLOP/s per core "
+        f"(baseline x86-64 build, SSE2 without FMA: {info['baseline_peak']:.1f}); {load_note()}"
+    )
+    print(f"kernel, paper's case, {flops} flop per sample (counted from the step), {n} samples:")
+    widths = [w for w in (1, 2, 4, 8) if w <= max(batches)]
+    for batch in batches:
+        cells = []
+        for block in widths:
+            if block > batch:
+                continue
+            s = time_kernel(batch, n, rounds, block)
+            gflops = flops / s / 1e9
+            cells.append(
+                f"block {block}: {s * 1e9:5.0f} ns = {1 / (s * samples):5.2f} runs/s/core, "
+                f"{gflops:4.2f} GFLOP/s ({gflops / info['peak']:.0%} of peak)"
+            )
+        print(f"  batch {batch:2d} | " + " | ".join(cells))
+    print(f"  (the default block is {_core.DEFAULT_BLOCK}; {load_note()})")
+
+
 def sweep_file(folder: Path, runs: int, name: str = "bench", overrides: dict | None = None) -> Path:
     path = folder / f"{name}.yaml"
-    path.write_text(
-        yaml.safe_dump(
-            {"base": str(ROOT / "configs" / "paper.yaml"), "set": overrides or {}, "seeds": runs, "seed": 1}
-        )
-    )
+    path.write_text(yaml.safe_dump({"base": str(PAPER), "set": overrides or {}, "seeds": runs, "seed": 1}))
     return path
 
 
@@ -78,7 +204,7 @@ def timed(sw, out: Path, **kw) -> tuple[float, float, list]:
     res = run_sweep(sw, out, on_result=lambda rec, i, n: stamps.append(time.perf_counter()), **kw)
     total = time.perf_counter() - t0
     workers = kw.get("workers", 1)
-    steady = (len(stamps) - workers) / (stamps[-1] - stamps[workers - 1])
+    steady = (len(stamps) - workers) / max(stamps[-1] - stamps[workers - 1], 1e-9)
     return len(stamps) / total, steady, res.runs
 
 
@@ -96,16 +222,24 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=24, help="runs per throughput measurement")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; best kept")
+    ap.add_argument("--batches", default="1,2,4,8,16", help="batch sizes, comma-separated")
+    ap.add_argument("--kernel-samples", type=int, default=20_000, help="samples per kernel timing")
+    ap.add_argument("--kernel-only", action="store_true", help="only part 1")
     ap.add_argument("--skip-dask", action="store_true")
     opts = ap.parse_args()
+    batches = [int(b) for b in opts.batches.split(",")]
+    kernel_report(batches, opts.kernel_samples, opts.rounds)
+    if opts.kernel_only:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         sw = load_sweep(sweep_file(tmp, opts.runs))
         tiny = load_sweep(sweep_file(tmp, 200, "tiny", TINY))
         best: dict[str, tuple[float, float, list]] = {}
 
-        def keep(label: str, result: tuple[float, float, list]) -> None:
-            if label not in best or result[1] > best[label][1]:
+        def keep(label: str, result: tuple[float, float, list], end_to_end: bool = False) -> None:
+            k = 0 if end_to_end else 1
+            if label not in best or result[k] > best[label][k]:
                 best[label] = result
 
         cluster = client = None
@@ -123,6 +257,9 @@ def main() -> None:
             for k in range(opts.rounds):
                 keep("w1", timed(sw, tmp / f"w1-{k}", workers=1))
                 keep("w2", timed(sw, tmp / f"w2-{k}", workers=2))
+                for b in batches:
+                    if b > 1:
+                        keep(f"b{b}", timed(sw, tmp / f"b{b}-{k}", workers=1, batch=b), end_to_end=True)
                 keep("tiny-w2", timed(tiny, tmp / f"tiny-w2-{k}", workers=2))
                 if client is not None:
                     keep("dask", timed(sw, tmp / f"dask-{k}", workers=2, scheduler=client))
@@ -146,6 +283,12 @@ def main() -> None:
             f"  scaling efficiency 2 vs 1 worker: {s2 / (2 * s1):.0%} steady, {e2 / (2 * e1):.0%} end to end"
         )
         same = {"2 processes": differences(r1, r2)}
+        for b in batches:
+            if b > 1:
+                eb, _, rb = best[f"b{b}"]
+                same[f"batches of {b}"] = differences(r1, rb)
+                rel = eb / e1
+                print(f"  1 worker, batches of {b:2d}: {eb:.2f} runs/s end to end ({rel:.2f}x one at a time)")
         if "dask" in best:
             ed, sd, rd = best["dask"]
             same["Dask"] = differences(r1, rd)
@@ -166,6 +309,7 @@ def main() -> None:
             )
         for label, n in same.items():
             print(f"metrics of {label} vs 1 worker: " + ("bit-identical" if not n else f"{n} values differ"))
+        print(load_note())
 
 
 if __name__ == "__main__":

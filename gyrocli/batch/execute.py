@@ -152,8 +152,9 @@ def run_together(scenarios: list) -> list:
 
 def batches(tasks: list[dict], size: int, workers: int) -> list[list[dict]]:
     """Consecutive tasks in groups of at most ``size`` (a sweep lists a point's seeds side by
-    side, so a group is mostly of one structure), small enough that every worker gets some."""
-    size = max(1, min(size, math.ceil(len(tasks) / max(workers, 1))))
+    side, so a group is mostly of one structure), and at least two groups per worker: every
+    worker gets some, and a sweep stopped halfway has finished groups to keep."""
+    size = max(1, min(size, math.ceil(len(tasks) / (2 * max(workers, 1)))))
     return [tasks[i : i + size] for i in range(0, len(tasks), size)]
 
 

@@ -79,11 +79,10 @@ from .spec import (
     load_sweep,
 )
 
-# Runs per worker task. Runs sent together are simulated in lockstep, bit for bit as alone;
-# on the reference machine it measured no faster than one run at a time
-# (docs/performance.md), and a batch reports its runs only once all are done, so the default
-# stays one run per task.
-DEFAULT_BATCH = 1
+# Runs per worker task, simulated together (bit for bit as alone): a Monte Carlo's seeds share
+# their rate profile's arrays and the task's round trip; 1.2-1.3x the runs/s of one at a time
+# on the reference machine (docs/performance.md).
+DEFAULT_BATCH = 8
 
 __all__ = [
     "AGGREGATES_CSV",

@@ -819,9 +819,10 @@ cdef inline double now() noexcept nogil:
     return ts.tv_sec + 1e-9 * ts.tv_nsec
 
 
-# The widest block simulate_batch uses unless told: the width that was fastest per run on the
-# reference machine (docs/performance.md, benchmarks/bench_sweep.py --kernel).
-DEFAULT_BLOCK = 2
+# The widest block simulate_batch uses unless told. On the reference machine no wider block
+# measured faster per run than one run at a time (docs/performance.md; measure yours with
+# python benchmarks/bench_sweep.py --kernel-only), so runs are stepped one by one by default.
+DEFAULT_BLOCK = 1
 
 
 def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
