@@ -255,16 +255,12 @@ class Kernel:
         # The kernel keeps only the last reset of the chunk.
         resets = self.state[L.S_NRESET] > ahead.resets_before
         reset_at = float(self.state[L.S_TRESET]) if resets else None
-        # True angle at the start of each sample: Simpson's rule over each RK4 sub-step.
-        om = ahead.exo[:, 0]
-        inc = (om[0:-1:2] + 4 * om[1::2] + om[2::2]) * (dt / sub / 6.0)
-        per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
-        truth, self.truth_angle = running_integral(self.truth_angle, per_sample[:done])
+        omega, truth, self.truth_angle = sampled_truth(ahead.exo, done, sub, dt, self.truth_angle)
         return Chunk(
             ahead.k0,
             trace[:done].T,
             ahead.true_phys,
-            om[: 2 * done * sub : 2 * sub],
+            omega,
             truth,
             ahead.turning[:done],
             status,
