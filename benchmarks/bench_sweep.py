@@ -13,7 +13,9 @@
    from the step in ``gyrocli/kernel/_core.pyx`` (:func:`flops_per_sample`); the peak is the
    clock times the doubles per vector times two vector pipes times two for FMA (Zen 2/3,
    Skylake and later have two FMA pipes per core), from the CPU's flags.
-2. Per-run overhead beyond the kernel, from the 1-worker sweep's records: each run is
+2. Per-run overhead beyond the kernel: first in this process by CPU time (the pipeline from
+   scenario to metrics for 8 seeds, one at a time and together, against the kernel's own CPU
+   time for a whole run, interleaved), then from the 1-worker sweep's records: each run is
    :func:`gyrocli.batch.execute.execute` in a worker process (validate the scenario, simulate,
    write the metrics-only HDF5 file); the overhead is its time minus the kernel's own
    ``kernel_seconds``, relative to the kernel.
@@ -172,6 +174,36 @@ def kernel_report(batches: list[int], n: int, rounds: int) -> None:
     print(f"  (the default block is {_core.DEFAULT_BLOCK}; {load_note()})")
 
 
+def pipeline_report(runs: int, rounds: int) -> None:
+    """CPU time per run of the whole pipeline in this process (scenario to metrics, no file),
+    one run at a time (``simulate.run``) and ``runs`` together (``execute.run_together``),
+    against the kernel's own CPU time for a whole run, all three in each round (best of
+    ``rounds``): the overhead beyond the kernel, by one clock."""
+    from gyrocli.batch.execute import run_together
+    from gyrocli.pipeline.simulate import run
+
+    scenarios = [load_scenario(PAPER, {"seed": s, "output.traces": False})[0] for s in range(runs)]
+    sim = scenarios[0].simulation
+    samples = int(round(sim.duration * sim.sample_rate))
+    run(scenarios[0])  # imports, caches
+    kernel = alone = together = float("inf")
+    for _ in range(rounds):
+        kernel = min(kernel, time_kernel(1, samples, 1, 1) * samples)
+        t0 = time.thread_time()
+        for sc in scenarios:
+            run(sc)
+        alone = min(alone, (time.thread_time() - t0) / runs)
+        t0 = time.thread_time()
+        run_together(scenarios)
+        together = min(together, (time.thread_time() - t0) / runs)
+    print(
+        f"pipeline in one process, CPU time per run (best of {rounds}): the kernel alone "
+        f"{kernel * 1e3:.0f} ms; the run one at a time {alone * 1e3:.0f} ms = "
+        f"{alone / kernel - 1:.0%} beyond the kernel; {runs} together {together * 1e3:.0f} ms "
+        f"= {together / kernel - 1:.0%}"
+    )
+
+
 def sweep_file(folder: Path, runs: int, name: str = "bench", overrides: dict | None = None) -> Path:
     path = folder / f"{name}.yaml"
     path.write_text(yaml.safe_dump({"base": str(PAPER), "set": overrides or {}, "seeds": runs, "seed": 1}))
@@ -231,6 +263,7 @@ def main() -> None:
     kernel_report(batches, opts.kernel_samples, opts.rounds)
     if opts.kernel_only:
         return
+    pipeline_report(8, opts.rounds)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         sw = load_sweep(sweep_file(tmp, opts.runs))
@@ -248,7 +281,7 @@ def main() -> None:
             from distributed import Client, LocalCluster
 
             t0 = time.perf_counter()
-            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+            cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0")
             client = Client(cluster)
             start = time.perf_counter() - t0
         try:

@@ -80,8 +80,8 @@ from .spec import (
 )
 
 # Runs per worker task, simulated together (bit for bit as alone): a Monte Carlo's seeds share
-# their rate profile's arrays and the task's round trip; 1.2-1.3x the runs/s of one at a time
-# on the reference machine (docs/performance.md).
+# their rate profile's arrays and the task's round trip; 1.03-1.29x the runs/s of one at a
+# time on the reference machine, never slower (docs/performance.md).
 DEFAULT_BATCH = 8
 
 __all__ = [
