@@ -318,7 +318,7 @@ def dask_runner(scheduler: Any, workers: int, n_tasks: int, batch: int = 1) -> I
                     n_workers=max(1, min(workers, n_tasks)),
                     threads_per_worker=1,
                     processes=True,
-                    dashboard_address=None,
+                    dashboard_address=":0",  # a free port: None is :8787, maybe taken
                 )
             )
             client = stack.enter_context(Client(cluster))
