@@ -65,21 +65,21 @@ def characterize(
     allow_large: AllowLargeOption = False,
     as_json: Annotated[bool, typer.Option("--json", help="Print the datasheet as JSON on stdout.")] = False,
 ) -> None:
-    """Characterize a gyroscope: scale factor, drift, rate limit, bandwidth, noise and turn-on.
+    """Characterize a gyroscope: its datasheet, by IEEE Std 1431-2004's tests.
 
-    Runs a test plan in the manner of IEEE Std 1431-2004 (the scale-factor and drift-rate test
-    series, the input-rate limit, the transfer function, the Allan deviation, the turn-on) on
-    the scenario's gyroscope: its plant, noise, observer, controller and angle flow as given;
-    the plan replaces only the rate after the start-up, the duration and the windows.
+    Scale factor, drift, rate limit, bandwidth, noise and turn-on, measured on
+    the scenario's gyroscope: plant, noise, observer, controller, angle flow.
+    The plan replaces only the rate after the start-up, the duration, windows.
 
-    Exit status: 0 every test run ok; 3 a test run diverged (0 with --allow-diverged);
-    1 a run failed; 2 bad input; 130 / 143 interrupted (finished runs kept, --resume).
+    Exit status: 0 every test run ok; 3 a test run diverged (0 with
+    --allow-diverged); 1 a run failed; 2 bad input (nothing written);
+    130 / 143 interrupted: finished runs are kept, --resume does the rest.
 
     \b
     Examples:
       gyro characterize configs/paper.yaml --plan configs/plan_quick.yaml
-      gyro characterize configs/whole_angle.yaml -o runs/wa-sheet --scheduler local
-      gyro compare runs/paper-datasheet runs/wa-sheet
+      gyro characterize configs/whole_angle.yaml -o runs/wa --scheduler local
+      gyro compare runs/paper-datasheet runs/wa
     """
     from ..bench.characterize import base_scenario
     from ..bench.plan import load_plan
