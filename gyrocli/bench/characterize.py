@@ -40,16 +40,22 @@ Progress = Callable[[str, int, int], None]
 class Characterization:
     """The results of every series, the runs behind them, and what failed."""
 
-    scenario_name: str
-    scenario_yaml: str
+    scenario: dict  # as characterized: the rate replaced, every default filled in
     plan: Plan
     startup_s: float
-    scenario: dict
     results: dict[str, dict] = field(default_factory=dict)
     diverged: list[str] = field(default_factory=list)  # outside the rate-limit bisection
     errors: list[str] = field(default_factory=list)
     executor: str = ""  # where the runs ran ("processes", "dask:ADDRESS", ...)
     runs: int = 0  # runs done or resumed, the bisection's included
+
+    @property
+    def scenario_name(self) -> str:
+        return str(self.scenario.get("name", "scenario"))
+
+    @property
+    def scenario_yaml(self) -> str:
+        return yaml.safe_dump(self.scenario, sort_keys=False)
 
 
 def startup_period(plan: Plan, scenario) -> float:
@@ -69,13 +75,16 @@ def base_scenario(scenario_path: Path, plan: Plan, overrides: dict | None = None
     return raw, t0
 
 
-def _write_inputs(out: Path, raw: dict, plan: Plan, runs: list[S.Probe]) -> Path:
+def _write_inputs(out: Path, ch: Characterization) -> None:
+    """The scenario and the plan as run: every sweep of the plan takes ``scenario.yaml`` as its base."""
     make_folder(out)
-    write_text(out / "scenario.yaml", yaml.safe_dump(raw, sort_keys=False))
-    write_text(out / "plan.yaml", yaml.safe_dump(plan.model_dump(mode="json"), sort_keys=False))
-    doc = S.sweep_document("series", "scenario.yaml", runs)
-    write_text(out / "series.yaml", yaml.safe_dump(doc, sort_keys=False))
-    return out / "series.yaml"
+    write_text(out / "scenario.yaml", ch.scenario_yaml)
+    write_text(out / "plan.yaml", yaml.safe_dump(ch.plan.model_dump(mode="json"), sort_keys=False))
+
+
+def _write_sweep(path: Path, name: str, base: str, runs: list[S.Probe]) -> Path:
+    write_text(path, yaml.safe_dump(S.sweep_document(name, base, runs), sort_keys=False))
+    return path
 
 
 def _records(result, sweep, out: Path, runs: list[S.Probe]) -> list[S.Record]:
@@ -113,25 +122,22 @@ def characterize(
     # the scenario with the true parameters in the controller).
     attribute = raw["controller"]["kind"] == "adaptive" and raw["observer"]["kind"] == "lyapunov"
     runs = S.probes(plan, t0, fs, attribute)
-    ch = Characterization(
-        str(raw.get("name", "scenario")), yaml.safe_dump(raw, sort_keys=False), plan, t0, raw
-    )
+    ch = Characterization(raw, plan, t0)
     with _removed_on_bad_input(out):
+        _write_inputs(out, ch)
         if runs:
-            sweep_file = _write_inputs(out, raw, plan, runs)
-            sweep = load_sweep(sweep_file, allow_large=allow_large)
+            sweep = load_sweep(
+                _write_sweep(out / "series.yaml", "series", "scenario.yaml", runs), allow_large=allow_large
+            )
             result = run_sweep(
                 sweep, out / "series", workers, scheduler, resume, _tick(on_progress, "test series")
             )
             records = _records(result, sweep, out / "series", runs)
             ch.executor, ch.runs = result.summary["executor"], len(result.runs)
             _read_series(ch, records)
-        else:
-            make_folder(out)
-            write_text(out / "scenario.yaml", ch.scenario_yaml)
     if plan.rate_limit.enabled:
         ch.results["rate_limit"] = _rate_limit(
-            ch, raw, plan, t0, out, (workers, scheduler, resume, allow_large), on_progress
+            ch, out, (workers, scheduler, resume, allow_large), on_progress
         )
     return ch
 
@@ -176,15 +182,15 @@ def _tick(on_progress: Progress | None, stage: str):
     return lambda rec, done, total: on_progress(stage, done, total)
 
 
-def _rate_limit(ch, raw, plan: Plan, t0, out: Path, how: tuple, on_progress: Progress | None) -> dict:
+def _rate_limit(ch: Characterization, out: Path, how: tuple, on_progress: Progress | None) -> dict:
     """The bisection, a sweep per round in ``DIR/rate_limit/round-K``."""
     workers, scheduler, resume, allow_large = how
+    plan, t0 = ch.plan, ch.startup_s
     test = plan.rate_limit
     brackets = {"+": RL.Bracket({}), "-": RL.Bracket({})}
     tried: list[dict] = []
     folder = out / "rate_limit"
     make_folder(folder)
-    write_text(folder / "scenario.yaml", yaml.safe_dump(raw, sort_keys=False))
     for k in range(test.rounds):
         todo = {
             sign: [r for r in b.candidates(test, k == 0) if r not in b.results]
@@ -192,18 +198,14 @@ def _rate_limit(ch, raw, plan: Plan, t0, out: Path, how: tuple, on_progress: Pro
         }
         runs = [
             S.constant_rate_probe(
-                "rate_limit", f"{sign}{r:g}", r if sign == "+" else -r, t0, plan.settle_s, test.window_s, 1
+                "rate_limit", f"{sign}{r:g}", r if sign == "+" else -r, t0, plan.settle_s, test.window_s, None
             )
             for sign, rates in todo.items()
             for r in rates
         ]
         if not runs:
             break
-        doc = S.sweep_document(f"round-{k + 1}", "scenario.yaml", runs)
-        for case in doc["cases"].values():
-            case["output.traces"] = False
-        sweep_file = folder / f"round-{k + 1}.yaml"
-        write_text(sweep_file, yaml.safe_dump(doc, sort_keys=False))
+        sweep_file = _write_sweep(folder / f"round-{k + 1}.yaml", f"round-{k + 1}", "../scenario.yaml", runs)
         sweep = load_sweep(sweep_file, allow_large=allow_large)
         tick = _tick(on_progress, f"rate limit, round {k + 1}")
         result = run_sweep(sweep, folder / f"round-{k + 1}", workers, scheduler, resume, tick)

@@ -36,7 +36,7 @@ class Probe:
     rate: dict  # the scenario's rate block
     duration_s: float
     window: tuple[float, float]
-    decimate: int
+    decimate: int | None  # store every n-th sample of the angle traces; None: metrics only
     extra: dict = field(default_factory=dict)  # other dotted overrides
 
     def overrides(self) -> dict:
@@ -47,9 +47,11 @@ class Probe:
             "simulation.duration": round(self.duration_s, 9),
             "metrics.angle_window": window,
             "metrics.param_window": window,
-            "output.traces": True,
-            "output.signals": ["angle"],
-            "output.decimate": self.decimate,
+            **(
+                {"output.traces": True, "output.signals": ["angle"], "output.decimate": self.decimate}
+                if self.decimate
+                else {"output.traces": False}
+            ),
             **self.extra,
         }
 
@@ -72,8 +74,8 @@ def _signed(rates: list[float]) -> list[float]:
 
 
 def constant_rate_probe(
-    series: str, name: str, rate: float, t0: float, settle: float, window: float, decimate: int
-):
+    series: str, name: str, rate: float, t0: float, settle: float, window: float, decimate: int | None
+) -> Probe:
     start = t0 + settle
     return Probe(series, name, rate, rate_block(t0, rate), start + window, (start, start + window), decimate)
 

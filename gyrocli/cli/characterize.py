@@ -25,6 +25,7 @@ from .common import (
     AllowDivergedOption,
     AllowLargeOption,
     ResumeOption,
+    ScenarioSetOption,
     SchedulerOption,
     Terminated,
     WorkersOption,
@@ -52,12 +53,7 @@ def characterize(
     out: Annotated[
         Path | None, typer.Option("-o", "--out", help="Output folder (default runs/SCENARIO-NAME-datasheet).")
     ] = None,
-    overrides: Annotated[
-        list[str],
-        typer.Option(
-            "--set", "-s", metavar="KEY=VALUE", help="Override a scenario key: dotted.key=value (YAML)."
-        ),
-    ] = [],  # noqa: B006 - typer reads the default, never mutates it
+    overrides: ScenarioSetOption = [],  # noqa: B006 - typer reads the default, never mutates it
     workers: WorkersOption = None,
     scheduler: SchedulerOption = None,
     resume: ResumeOption = False,
@@ -81,7 +77,6 @@ def characterize(
       gyro characterize configs/whole_angle.yaml -o runs/wa --scheduler local
       gyro compare runs/paper-datasheet runs/wa
     """
-    from ..bench.characterize import base_scenario
     from ..bench.plan import load_plan
     from ..scenario import ScenarioError, split_override
     from .common import fail
@@ -93,7 +88,6 @@ def characterize(
     try:
         test_plan = load_plan(plan)
         pairs = dict(split_override(item) for item in overrides)
-        base_scenario(scenario, test_plan, pairs)  # bad input is refused before anything is written
     except ScenarioError as exc:
         fail(str(exc))
     out = out if out is not None else Path("runs") / f"{scenario.stem}-datasheet"

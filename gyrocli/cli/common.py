@@ -116,3 +116,15 @@ AllowLargeOption = Annotated[
         "is beyond 1 h or 4 GB.",
     ),
 ]
+
+# A scenario key overridden for one command (gyro run, validate, characterize).
+ScenarioSetOption = Annotated[
+    list[str],
+    typer.Option(
+        "--set",
+        "-s",
+        metavar="KEY=VALUE",
+        help="Override a key: dotted.key=value (YAML); repeatable. A mapping merges into the block: "
+        "plant.orbit={semi_major: 2e-6} keeps the orbit's other keys.",
+    ),
+]

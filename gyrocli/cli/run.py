@@ -25,6 +25,7 @@ from .common import (
     EXIT_DIVERGED,
     EXIT_INTERRUPTED,
     EXIT_TERMINATED,
+    ScenarioSetOption,
     Terminated,
     err_console,
     fail,
@@ -59,16 +60,6 @@ def _check_writable(out: Path) -> None:
     clean_stale_temps(target.parent if str(target.parent) else Path("."))  # a killed run's leftovers
 
 
-SetOption = Annotated[
-    list[str],
-    typer.Option(
-        "--set",
-        "-s",
-        metavar="KEY=VALUE",
-        help="Override a key: dotted.key=value (YAML); repeatable. A mapping merges into the block: "
-        "plant.orbit={semi_major: 2e-6} keeps the orbit's other keys.",
-    ),
-]
 AllowLarge = Annotated[
     bool,
     typer.Option(
@@ -79,7 +70,7 @@ AllowLarge = Annotated[
 
 def validate(
     scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
-    overrides: SetOption = [],  # noqa: B006 - typer reads the default, never mutates it
+    overrides: ScenarioSetOption = [],  # noqa: B006 - typer reads the default, never mutates it
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the resolved scenario as one JSON object.")
     ] = False,
@@ -133,7 +124,7 @@ def run(
     seed: Annotated[
         int | None, typer.Option("--seed", metavar="N", help="Noise seed (overrides the scenario's).")
     ] = None,
-    overrides: SetOption = [],  # noqa: B006
+    overrides: ScenarioSetOption = [],  # noqa: B006
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as one JSON object.")] = False,
     allow_large: AllowLarge = False,
 ) -> None:
