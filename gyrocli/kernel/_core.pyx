@@ -41,59 +41,53 @@ TRACE_DTYPE = np.asarray(<TraceRow[:1]>(&_trace_example)).dtype
 # a run gives the same bits alone or in any batch.
 # =============================================================================================
 
-cdef struct Uniform:
-    # What every run of a batch shares (its structure).
-    int meas_pos
-    int centrifugal
-    int angacc
-    int gain_ls
-    int filtered
-    int aug
-    int use_true
-    int sampled
-    int delay
-    int predict
-    int sinc
-    int sub
-    double dt
-    double h               # RK4 sub-step dt / sub
-
-
-# Rows of the per-run parameters: row r of run b is Q[r * w + b] (w the block's width).
-cdef enum:
-    Q_M = 0
-    Q_KXX = 1
-    Q_KYY = 2
-    Q_KXY = 3
-    Q_DXX = 4
-    Q_DYY = 5
-    Q_DXY = 6
-    Q_G1X = 7
-    Q_G1Y = 8
-    Q_G2X = 9
-    Q_G2Y = 10
-    Q_W0SQ = 11
-    Q_W0 = 12              # sqrt(w0sq)
-    Q_WX = 13
-    Q_WY = 14
-    Q_QDECAY = 15
-    Q_CAROUSEL = 16
-    Q_CAROUSEL_END = 17
-    Q_CAROUSEL_FADE = 18
-    Q_RUNAWAY = 19
-    Q_DAC_LSB = 20
-    Q_DAC_FS = 21
-    Q_ADC_LSB = 22
-    Q_ADC_FS = 23
-    Q_DET_GAIN = 24
-    Q_DET_THRESH = 25
-    Q_DET_HOLD = 26
-    Q_DET_INVVAR = 27
-    Q_S = 28               # NTHETA rows: s_j
-    Q_SM = 36              # s_j * mask_j: what multiplies a regressor
-    Q_RESET = 44           # reset_j * mask_j: a reset re-opens only the adapted estimates
-    Q_Q = 52               # q_j
-    NQ = 60
+cdef extern from "lanes.h" nogil:
+    # What every run of a batch shares (its structure); the rows of the per-run parameters
+    # (row r of run b is Q[r * w + b], w the block's width); the stage inputs' rows. Defined in
+    # lanes.h, which holds the vectorised step (lanes_step.h).
+    ctypedef struct Uniform:
+        int meas_pos
+        int centrifugal
+        int angacc
+        int gain_ls
+        int filtered
+        int aug
+        int use_true
+        int sampled
+        int delay
+        int predict
+        int sinc
+        int sub
+        double dt
+        double h
+    enum:
+        Q_M, Q_KXX, Q_KYY, Q_KXY, Q_DXX, Q_DYY, Q_DXY, Q_G1X, Q_G1Y, Q_G2X, Q_G2Y, Q_W0SQ, Q_W0
+        Q_WX, Q_WY, Q_QDECAY, Q_CAROUSEL, Q_CAROUSEL_END, Q_CAROUSEL_FADE, Q_RUNAWAY
+        Q_DAC_LSB, Q_DAC_FS, Q_ADC_LSB, Q_ADC_FS, Q_DET_GAIN, Q_DET_THRESH, Q_DET_HOLD
+        Q_DET_INVVAR, Q_S, Q_SM, Q_RESET, Q_Q, NQ, I_ROWS
+    # One RK4 sub-step of a block of 1, 2, 4 or 8 runs, and the once-per-sample update of
+    # Gamma (work: the four stages and the stage's state, 5 NS entries).
+    void lanes_rk4_1(const Uniform* U, const double* Q, double* X, const double* wc,
+                     const double* I, const double* N, const double* G, double* work)
+    void lanes_rk4_2(const Uniform* U, const double* Q, double* X, const double* wc,
+                     const double* I, const double* N, const double* G, double* work)
+    void lanes_rk4_4(const Uniform* U, const double* Q, double* X, const double* wc,
+                     const double* I, const double* N, const double* G, double* work)
+    void lanes_rk4_8(const Uniform* U, const double* Q, double* X, const double* wc,
+                     const double* I, const double* N, const double* G, double* work)
+    # Each run's status after a sample (STATUS_*), into status[0 .. W - 1].
+    void lanes_check_1(const double* Q, const double* X, const double* G, int* status)
+    void lanes_check_2(const double* Q, const double* X, const double* G, int* status)
+    void lanes_check_4(const double* Q, const double* X, const double* G, int* status)
+    void lanes_check_8(const double* Q, const double* X, const double* G, int* status)
+    void lanes_gamma_1(const Uniform* U, const double* Q, const double* X, const double* fade,
+                       double* G)
+    void lanes_gamma_2(const Uniform* U, const double* Q, const double* X, const double* fade,
+                       double* G)
+    void lanes_gamma_4(const Uniform* U, const double* Q, const double* X, const double* fade,
+                       double* G)
+    void lanes_gamma_8(const Uniform* U, const double* Q, const double* X, const double* fade,
+                       double* G)
 
 
 cdef Uniform uniform_of(const Params* p) noexcept nogil:
@@ -329,21 +323,6 @@ cdef inline void sample_control(const Uniform* U, const double* q, double* X, in
     X[(S_UBUF + 2 * (U.delay - 1) + 1) * w] = fy
 
 
-cdef inline void error_filter(const double* q, const double* th, const double* eps, int w,
-                              int r0, double fx, double fy, double* deps, double* outx,
-                              double* outy) noexcept nogil:
-    # The observer's error dynamics (docs/kernel.md), driven by (fx, fy); out = innovation,
-    # entries r0, r0 + 1 of eps (0: position measured; 2: velocity).
-    outx[0] = eps[r0 * w]
-    outy[0] = eps[(r0 + 1) * w]
-    deps[0] = eps[2 * w] - q[Q_G1X * w] * outx[0]
-    deps[w] = eps[3 * w] - q[Q_G1Y * w] * outy[0]
-    deps[2 * w] = (-th[w] * eps[0] - th[3 * w] * eps[w] - th[4 * w] * eps[2 * w]
-                   - th[6 * w] * eps[3 * w] + 2.0 * th[0] * eps[3 * w] - q[Q_G2X * w] * outx[0] + fx)
-    deps[3 * w] = (-th[3 * w] * eps[0] - th[2 * w] * eps[w] - th[6 * w] * eps[2 * w]
-                   - th[5 * w] * eps[3 * w] - 2.0 * th[0] * eps[2 * w] - q[Q_G2Y * w] * outy[0] + fy)
-
-
 cdef inline void plant_core(const double* q, const double* X, int w, double om, double ux,
                             double uy, double* dX) noexcept nogil:
     # The true plant in the rotating frame (eq. 1).
@@ -375,22 +354,9 @@ cdef inline void plant(const Uniform* U, const double* q, const double* X, int w
         plant_angacc(X, w, omdot, dX)
 
 
-cdef inline int check(const double* q, const double* X, const double* G, int w) noexcept nogil:
-    cdef int i
-    for i in range(NS):
-        if not isfinite(X[i * w]):
-            return STATUS_NONFINITE
-    for i in range(8):
-        if not isfinite(G[9 * i * w]):
-            return STATUS_NONFINITE
-    if (fabs(X[0]) > q[Q_RUNAWAY * w] or fabs(X[w]) > q[Q_RUNAWAY * w]
-            or fabs(X[4 * w]) > q[Q_RUNAWAY * w] or fabs(X[5 * w]) > q[Q_RUNAWAY * w]):
-        return STATUS_RUNAWAY
-    return STATUS_OK
-
-
 # ---------------------------------------------------------------------------------------------
-# A block's step functions: one entry of a block is a lane type, the block's runs side by side.
+# Blocks: the runs of a block side by side, their RK4 step in lanes.h (one vector of W doubles
+# an entry); here, what happens once per sample, run by run.
 # ---------------------------------------------------------------------------------------------
 
 ctypedef struct lane1:
@@ -405,9 +371,8 @@ ctypedef struct lane4:
 ctypedef struct lane8:
     double v[8]
 
-# The width of a block, as a type: the step functions below are compiled once per width, so
-# that every loop over a block's runs has a trip count the compiler knows. Inside, a block's
-# arrays are flat: entry i of run b at [i * W + b].
+# The width of a block, as a type: run_block is compiled once per width and calls the step of
+# that width (lanes.h). Inside, a block's arrays are flat: entry i of run b at [i * W + b].
 ctypedef fused lanes:
     lane1
     lane2
@@ -417,256 +382,6 @@ ctypedef fused lanes:
 cdef enum:
     MAXW = 8  # the widest block
     BLOCK_ENTRIES = 6 * NS + NTHETA * NTHETA + NQ  # a block's workspace, per run
-
-
-cdef inline void lane_rhs(const Uniform* U, lanes* block, const double* Q, const double* X,
-                          const double* wc, const double* I, const double* N, const double* G,
-                          double* dX) noexcept nogil:
-    # f(X) of every run of the block. I = [Omega, Omega', bx, by] at the stage (4 rows), N = the
-    # held noise (or, sampled, the innovation), wc = the carousel's rate this sample. Branches
-    # on the batch's flags stand outside the loops over its runs.
-    cdef int W = sizeof(lanes) // sizeof(double)
-    cdef double ux[MAXW]
-    cdef double uy[MAXW]
-    cdef double mh[MAXW]
-    cdef double ex[MAXW]
-    cdef double ey[MAXW]
-    cdef double fx[MAXW]
-    cdef double fy[MAXW]
-    cdef double zqx[MAXW]
-    cdef double zqy[MAXW]
-    cdef double outx[MAXW]
-    cdef double outy[MAXW]
-    cdef double phix[8 * MAXW]
-    cdef double phiy[8 * MAXW]
-    cdef double zx[8 * MAXW]
-    cdef double zy[8 * MAXW]
-    cdef double r[8 * MAXW]
-    cdef double gr[8 * MAXW]
-    cdef const double* th = X + S_THETA * W
-    cdef double qh
-    cdef int i, j, b, r0 = 0 if U.meas_pos else 2
-
-    # The control: the DAC's held u (sampled), or eq. 5 now plus beta.
-    if U.sampled:
-        for b in range(W):
-            ux[b] = X[S_UHELD * W + b]
-            uy[b] = X[(S_UHELD + 1) * W + b]
-    else:
-        if U.use_true:
-            for b in range(W):
-                mh[b] = feedback_true(Q + b, W, X[4 * W + b], X[5 * W + b], X[6 * W + b],
-                                      X[7 * W + b], &ux[b], &uy[b])
-        else:
-            for b in range(W):
-                mh[b] = feedback_estimated(Q + b, th + b, W, X[4 * W + b], X[5 * W + b],
-                                           X[6 * W + b], X[7 * W + b], &ux[b], &uy[b])
-        for b in range(W):
-            ux[b] = coriolis(ux[b], mh[b], wc[b], X[7 * W + b]) + I[2 * W + b]
-            uy[b] = coriolis(uy[b], mh[b], wc[b], -X[6 * W + b]) + I[3 * W + b]
-
-    for b in range(W):
-        plant_core(Q + b, X + b, W, I[b], ux[b], uy[b], dX + b)
-    if U.centrifugal:
-        for b in range(W):
-            plant_centrifugal(X + b, W, I[b], dX + b)
-    if U.angacc:
-        for b in range(W):
-            plant_angacc(X + b, W, I[W + b], dX + b)
-
-    # Innovation: measured minus estimated velocity (or position), noise held per sample. In
-    # sampled mode N is the innovation of the sample instant, held like the ADC reading.
-    if U.sampled:
-        for b in range(W):
-            ex[b] = N[b]
-            ey[b] = N[W + b]
-    else:
-        for b in range(W):
-            ex[b] = X[r0 * W + b] + N[b] - X[(4 + r0) * W + b]
-            ey[b] = X[(r0 + 1) * W + b] + N[W + b] - X[(5 + r0) * W + b]
-
-    for b in range(W):
-        # Observer (eqs. 3-4).
-        dX[4 * W + b] = X[6 * W + b] + Q[Q_G1X * W + b] * ex[b]
-        dX[5 * W + b] = X[7 * W + b] + Q[Q_G1Y * W + b] * ey[b]
-        dX[6 * W + b] = (-th[W + b] * X[4 * W + b] - th[3 * W + b] * X[5 * W + b]
-                         - th[4 * W + b] * X[6 * W + b] - th[6 * W + b] * X[7 * W + b]
-                         + 2.0 * th[b] * X[7 * W + b] + th[7 * W + b] * ux[b]
-                         + Q[Q_G2X * W + b] * ex[b])
-        dX[7 * W + b] = (-th[3 * W + b] * X[4 * W + b] - th[2 * W + b] * X[5 * W + b]
-                         - th[6 * W + b] * X[6 * W + b] - th[5 * W + b] * X[7 * W + b]
-                         - 2.0 * th[b] * X[6 * W + b] + th[7 * W + b] * uy[b]
-                         + Q[Q_G2Y * W + b] * ey[b])
-        # Regressors: the rows of Ls2, dots restored (scaled and masked below).
-        phix[b] = 2.0 * X[7 * W + b]
-        phiy[b] = -2.0 * X[6 * W + b]
-        phix[W + b] = -X[4 * W + b]
-        phiy[W + b] = 0.0
-        phix[2 * W + b] = 0.0
-        phiy[2 * W + b] = -X[5 * W + b]
-        phix[3 * W + b] = -X[5 * W + b]
-        phiy[3 * W + b] = -X[4 * W + b]
-        phix[4 * W + b] = -X[6 * W + b]
-        phiy[4 * W + b] = 0.0
-        phix[5 * W + b] = 0.0
-        phiy[5 * W + b] = -X[7 * W + b]
-        phix[6 * W + b] = -X[7 * W + b]
-        phiy[6 * W + b] = -X[6 * W + b]
-        phix[7 * W + b] = ux[b]
-        phiy[7 * W + b] = uy[b]
-        fx[b] = 0.0
-        fy[b] = 0.0
-        zqx[b] = 0.0
-        zqy[b] = 0.0
-
-    # Regressor filters: copies of the observer's error dynamics, one per parameter (Z = H[psi]).
-    for j in range(8):
-        for b in range(W):
-            phix[j * W + b] *= Q[(Q_SM + j) * W + b]
-            phiy[j * W + b] *= Q[(Q_SM + j) * W + b]
-            error_filter(Q + b, th + b, X + (S_EPS + 4 * j) * W + b, W, r0, phix[j * W + b],
-                         phiy[j * W + b], dX + (S_EPS + 4 * j) * W + b, &zx[j * W + b],
-                         &zy[j * W + b])
-            # psi^T q_hat and Z q_hat, for the augmented error: q_hat_j = th_j / s_j once, not a
-            # division per product (128 divisions a sample otherwise, ~20 % of the step).
-            qh = th[j * W + b] / Q[(Q_S + j) * W + b]
-            fx[b] = fx[b] + phix[j * W + b] * qh
-            fy[b] = fy[b] + phiy[j * W + b] * qh
-            zqx[b] = zqx[b] + zx[j * W + b] * qh
-            zqy[b] = zqy[b] + zy[j * W + b] * qh
-    # The same filter driven by psi^T q_hat: e + H[psi^T q_hat] - H[psi]^T q_hat equals
-    # H[psi]^T q_err exactly, without assuming the estimates move slowly (swapping lemma).
-    for b in range(W):
-        error_filter(Q + b, th + b, X + S_AUG * W + b, W, r0, fx[b], fy[b], dX + S_AUG * W + b,
-                     &outx[b], &outy[b])
-    if U.aug:
-        for b in range(W):
-            ex[b] = ex[b] + outx[b] - zqx[b]
-            ey[b] = ey[b] + outy[b] - zqy[b]
-    if U.filtered:
-        for j in range(8):
-            for b in range(W):
-                r[j * W + b] = (zx[j * W + b] * Q[Q_WX * W + b] * ex[b]
-                                + zy[j * W + b] * Q[Q_WY * W + b] * ey[b])
-    else:
-        for j in range(8):
-            for b in range(W):
-                r[j * W + b] = phix[j * W + b] * ex[b] + phiy[j * W + b] * ey[b]
-    for i in range(S_CLOCK * W, NS * W):
-        dX[i] = 0.0  # clock and held control change once per sample, outside the integrator
-
-    # Parameter update th' = S Gamma r (masked rows stay put). Row i's sum runs over j in order,
-    # as a dot product would, with the row index and the runs innermost.
-    for i in range(8 * W):
-        gr[i] = 0.0
-    for j in range(8):
-        for i in range(8):
-            for b in range(W):
-                gr[i * W + b] = gr[i * W + b] + G[(8 * i + j) * W + b] * r[j * W + b]
-    for i in range(8):
-        for b in range(W):
-            dX[(S_THETA + i) * W + b] = Q[(Q_SM + i) * W + b] * gr[i * W + b]
-
-
-cdef inline void lane_gamma_update(const Uniform* U, lanes* block, const double* Q,
-                                   const double* X, double* G) noexcept nogil:
-    # Least-squares (Kalman) form: Gamma - G M^-1 G^T + dt Q, on the upper triangle.
-    cdef int W = sizeof(lanes) // sizeof(double)
-    cdef double zx[8 * MAXW]
-    cdef double zy[8 * MAXW]
-    cdef double gx[8 * MAXW]
-    cdef double gy[8 * MAXW]
-    cdef double u[8 * MAXW]
-    cdef double v[8 * MAXW]
-    cdef double a[MAXW]
-    cdef double bb[MAXW]
-    cdef double c[MAXW]
-    cdef double ia[MAXW]
-    cdef double ib[MAXW]
-    cdef double ic[MAXW]
-    cdef double fade[MAXW]
-    cdef double det
-    cdef int i, j, b, r0 = 0 if U.meas_pos else 2
-    for j in range(8):
-        for b in range(W):
-            zx[j * W + b] = X[(S_EPS + 4 * j + r0) * W + b]
-            zy[j * W + b] = X[(S_EPS + 4 * j + r0 + 1) * W + b]
-    # G = Gamma Z^T, each entry summed over j in order, i innermost (see lane_rhs).
-    for i in range(8 * W):
-        gx[i] = 0.0
-        gy[i] = 0.0
-    for j in range(8):
-        for i in range(8):
-            for b in range(W):
-                gx[i * W + b] = gx[i * W + b] + G[(8 * i + j) * W + b] * zx[j * W + b]
-                gy[i * W + b] = gy[i * W + b] + G[(8 * i + j) * W + b] * zy[j * W + b]
-    for b in range(W):
-        a[b] = 1.0 / (Q[Q_WX * W + b] * U.dt)
-        c[b] = 1.0 / (Q[Q_WY * W + b] * U.dt)
-        bb[b] = 0.0
-    for j in range(8):
-        for b in range(W):
-            a[b] = a[b] + zx[j * W + b] * gx[j * W + b]
-            bb[b] = bb[b] + zx[j * W + b] * gy[j * W + b]
-            c[b] = c[b] + zy[j * W + b] * gy[j * W + b]
-    for b in range(W):
-        det = a[b] * c[b] - bb[b] * bb[b]
-        ia[b] = c[b] / det
-        ib[b] = -bb[b] / det
-        ic[b] = a[b] / det
-    # Early information is gathered with 20 %-wrong estimates and is biased; process noise on
-    # the constant parameters forgets it, and fades so the estimates settle (Omega keeps its
-    # own). The fading restarts at a detected change (S_TRESET).
-    for b in range(W):
-        if Q[Q_QDECAY * W + b] > 0:
-            fade[b] = exp(-(X[S_CLOCK * W + b] - X[S_TRESET * W + b]) / Q[Q_QDECAY * W + b])
-        else:
-            fade[b] = 1.0
-    # M^-1 G^T, once per column: the correction of (i, j) is gx_i u_j + gy_i v_j.
-    for j in range(8):
-        for b in range(W):
-            u[j * W + b] = ia[b] * gx[j * W + b] + ib[b] * gy[j * W + b]
-            v[j * W + b] = ib[b] * gx[j * W + b] + ic[b] * gy[j * W + b]
-    for i in range(8):
-        for j in range(i, 8):
-            for b in range(W):
-                G[(8 * i + j) * W + b] = G[(8 * i + j) * W + b] - (
-                    gx[i * W + b] * u[j * W + b] + gy[i * W + b] * v[j * W + b])
-        if i > 0:
-            for b in range(W):
-                G[9 * i * W + b] = G[9 * i * W + b] + U.dt * Q[(Q_Q + i) * W + b] * fade[b]
-        else:
-            for b in range(W):
-                G[b] = G[b] + U.dt * Q[Q_Q * W + b] * 1.0
-        for j in range(i + 1, 8):
-            for b in range(W):
-                G[(8 * j + i) * W + b] = G[(8 * i + j) * W + b]
-
-
-cdef inline void lane_rk4(const Uniform* U, lanes* block, const double* Q, double* X,
-                          const double* wc, const double* I, const double* N, const double* G,
-                          double* k1, double* k2, double* k3, double* k4,
-                          double* tmp) noexcept nogil:
-    # One classical RK4 sub-step of every run; I holds the three instants' inputs (4 rows each).
-    cdef int W = sizeof(lanes) // sizeof(double)
-    cdef int m, n = S_CLOCK * W
-    cdef double h = U.h
-    # Entries from S_CLOCK on (clock, held control, delay line, detector) have a zero
-    # derivative inside RK4: they are copied once, not combined four times.
-    for m in range(n, NS * W):
-        tmp[m] = X[m]
-    lane_rhs(U, block, Q, X, wc, I, N, G, k1)
-    for m in range(n):
-        tmp[m] = X[m] + 0.5 * h * k1[m]
-    lane_rhs(U, block, Q, tmp, wc, I + 4 * W, N, G, k2)
-    for m in range(n):
-        tmp[m] = X[m] + 0.5 * h * k2[m]
-    lane_rhs(U, block, Q, tmp, wc, I + 4 * W, N, G, k3)
-    for m in range(n):
-        tmp[m] = X[m] + h * k3[m]
-    lane_rhs(U, block, Q, tmp, wc, I + 8 * W, N, G, k4)
-    for m in range(n):
-        X[m] = X[m] + h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
 
 
 cdef struct Batch:
@@ -693,13 +408,10 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     cdef int W = sizeof(lanes) // sizeof(double)
     cdef double* X = &block[0].v[0]
     cdef double* G = X + NS * W
-    cdef double* k1 = G + NTHETA * NTHETA * W
-    cdef double* k2 = k1 + NS * W
-    cdef double* k3 = k2 + NS * W
-    cdef double* k4 = k3 + NS * W
-    cdef double* tmp = k4 + NS * W
-    cdef double* Q = tmp + NS * W
+    cdef double* work = G + NTHETA * NTHETA * W  # the RK4 stages and the stage's state
+    cdef double* Q = work + 5 * NS * W
     cdef double wc[MAXW]
+    cdef double fade[MAXW]
     cdef double N[2 * MAXW]
     cdef double I[12 * MAXW]
     cdef const double* exo[MAXW]
@@ -710,7 +422,8 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     cdef double* row
     cdef double zx, zy, ux, uy
     cdef bint live[MAXW]
-    cdef int b, i, s, st, nlive = W, sub = U.sub
+    cdef int st[MAXW]
+    cdef int b, i, s, nlive = W, sub = U.sub
     cdef Py_ssize_t k, rb
     for b in range(W):
         rb = b0 + b
@@ -756,7 +469,22 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
                 for i in range(8):
                     G[9 * i * W + b] = G[9 * i * W + b] + Q[(Q_RESET + i) * W + b]
         if U.gain_ls:
-            lane_gamma_update(U, block, Q, X, G)
+            # Early information is gathered with 20 %-wrong estimates and is biased; process
+            # noise on the constant parameters forgets it, and fades so the estimates settle
+            # (Omega keeps its own). The fading restarts at a detected change (S_TRESET).
+            for b in range(W):
+                if Q[Q_QDECAY * W + b] > 0:
+                    fade[b] = exp(-(X[S_CLOCK * W + b] - X[S_TRESET * W + b]) / Q[Q_QDECAY * W + b])
+                else:
+                    fade[b] = 1.0
+            if lanes is lane1:
+                lanes_gamma_1(U, Q, X, fade, G)
+            elif lanes is lane2:
+                lanes_gamma_2(U, Q, X, fade, G)
+            elif lanes is lane4:
+                lanes_gamma_4(U, Q, X, fade, G)
+            else:
+                lanes_gamma_8(U, Q, X, fade, G)
         for s in range(sub):
             # The stages' inputs: Omega, Omega' (from the parabola through the three instants,
             # exact for a quadratic), bx, by at the sub-step's start, middle and end.
@@ -769,16 +497,31 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
                 I[W + b] = (-3.0 * I[b] + 4.0 * I[4 * W + b] - I[8 * W + b]) / U.h
                 I[5 * W + b] = (I[8 * W + b] - I[b]) / U.h
                 I[9 * W + b] = (I[b] - 4.0 * I[4 * W + b] + 3.0 * I[8 * W + b]) / U.h
-            lane_rk4(U, block, Q, X, wc, I, N, G, k1, k2, k3, k4, tmp)
+            if lanes is lane1:
+                lanes_rk4_1(U, Q, X, wc, I, N, G, work)
+            elif lanes is lane2:
+                lanes_rk4_2(U, Q, X, wc, I, N, G, work)
+            elif lanes is lane4:
+                lanes_rk4_4(U, Q, X, wc, I, N, G, work)
+            else:
+                lanes_rk4_8(U, Q, X, wc, I, N, G, work)
         for b in range(W):
             X[S_CLOCK * W + b] = X[S_CLOCK * W + b] + U.dt
+        if lanes is lane1:
+            lanes_check_1(Q, X, G, st)
+        elif lanes is lane2:
+            lanes_check_2(Q, X, G, st)
+        elif lanes is lane4:
+            lanes_check_4(Q, X, G, st)
+        else:
+            lanes_check_8(Q, X, G, st)
+        for b in range(W):
             if not live[b]:
                 continue
             rb = b0 + b
             B.steps[rb] = k + 1
-            st = check(Q + b, X + b, G + b, W)
-            if st != STATUS_OK:
-                B.status[rb] = st
+            if st[b] != STATUS_OK:
+                B.status[rb] = st[b]
                 live[b] = False
                 nlive -= 1
                 save_run(X + b, G + b, W, B.state + rb * NS, B.gamma + rb * NTHETA * NTHETA)
@@ -822,7 +565,7 @@ cdef inline double now() noexcept nogil:
 # The widest block simulate_batch uses unless told. On the reference machine no wider block
 # measured faster per run than one run at a time (docs/performance.md; measure yours with
 # python benchmarks/bench_sweep.py --kernel-only), so runs are stepped one by one by default.
-DEFAULT_BLOCK = 1
+DEFAULT_BLOCK = 4
 
 
 def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
