@@ -9,7 +9,8 @@ Nothing here allocates or touches Python objects inside the step loop.
 """
 
 from libc.math cimport cos, exp, fabs, floor, isfinite, sin, sqrt
-from libc.stdlib cimport free, malloc
+from libc.stdlib cimport free
+from posix.stdlib cimport posix_memalign
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 # Params, State, TraceRow and the constants of contract.h, declared for Cython at build time.
@@ -381,7 +382,9 @@ ctypedef fused lanes:
 
 cdef enum:
     MAXW = 8  # the widest block
-    BLOCK_ENTRIES = 6 * NS + NTHETA * NTHETA + NQ  # a block's workspace, per run
+    # A block's workspace, per run: state, Gamma, RK4 stages and stage state, parameters, and
+    # the stage inputs (3 I_ROWS), the held noise (2), the carousel's rate and Gamma's fade.
+    BLOCK_ENTRIES = 6 * NS + NTHETA * NTHETA + NQ + 3 * I_ROWS + 4
 
 
 cdef struct Batch:
@@ -410,10 +413,10 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     cdef double* G = X + NS * W
     cdef double* work = G + NTHETA * NTHETA * W  # the RK4 stages and the stage's state
     cdef double* Q = work + 5 * NS * W
-    cdef double wc[MAXW]
-    cdef double fade[MAXW]
-    cdef double N[2 * MAXW]
-    cdef double I[12 * MAXW]
+    cdef double* I = Q + NQ * W
+    cdef double* N = I + 3 * I_ROWS * W
+    cdef double* wc = N + 2 * W
+    cdef double* fade = wc + W
     cdef const double* exo[MAXW]
     cdef const double* noise[MAXW]
     cdef const double* e
@@ -624,8 +627,9 @@ def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
     B.decimate = decimate
     B.status = &status_v[0]
     B.steps = &steps_v[0]
-    cdef double* ws = <double*>malloc(BLOCK_ENTRIES * MAXW * sizeof(double))
-    if ws == NULL:
+    # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
+    cdef double* ws = NULL
+    if posix_memalign(<void**>&ws, 64, BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:
         raise MemoryError()
     cdef double t_start, t_end
     cdef Py_ssize_t b0 = 0
