@@ -120,8 +120,8 @@ def run_together(scenarios: list) -> list:
     kernel call steps them side by side), and return what ``simulate.run`` returns for each,
     bit for bit (``wall_seconds`` and ``kernel_seconds`` are each run's share of its group's).
 
-    Runs of another control method, of the EKF observer, or of a structure of their own run
-    as ``simulate.run`` does. A consumer that cannot score its scenario raises ScenarioError.
+    Runs of another control method, or of a structure of their own, run as ``simulate.run``
+    does. A consumer that cannot score its scenario raises ScenarioError.
     """
     from ..pipeline.chunks import Kernel, RunContext, drive_together, lockstep_key, start
     from ..pipeline.simulate import KIND_RUNNERS, consumers_for, gather, run
@@ -137,7 +137,7 @@ def run_together(scenarios: list) -> list:
         consumers = consumers_for(sc)
         start(context, consumers)
         started[i] = (context, consumers)
-        groups.setdefault(lockstep_key(context) or ("alone", i), []).append(i)
+        groups.setdefault(lockstep_key(context), []).append(i)
     for members in groups.values():
         wall0 = time.perf_counter()
         contexts, consumers = zip(*(started[i] for i in members))

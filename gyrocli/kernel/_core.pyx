@@ -676,225 +676,275 @@ def simulate(p, const double[:, ::1] exo, const double[:, ::1] noise,
 
 # =============================================================================================
 # Extended Kalman filter observer (observer.kind: ekf). Specified in docs/kernel.md, section
-# "EKF observer"; the plain-NumPy twin is tests/reference_ekf.py. It shares the one-run
-# step functions above (control/feedback of eq. 5, sample_control, quantize, the plant), as a
-# run of width 1; it runs one run at a time.
+# "EKF observer"; the plain-NumPy twin is tests/reference_ekf.py. Runs of one structure (the
+# Lyapunov batch's, and the filter order) advance in lockstep, in blocks of 1, 2, 4 or 8 laid
+# out [entry][run] as above: the measurement update, the covariance's propagation, the RK4
+# sub-steps and the check are ekf_lanes.h's vector code; what happens once per sample run by
+# run (the reading, the detector, the sampled controller, the trace row) are the one-run step
+# functions above (control/feedback of eq. 5, sample_control, quantize), at the block's
+# stride. A single run is a block of one, through the same code.
 # =============================================================================================
 
-cdef struct Ekf:
-    # What the EKF's step functions read, from the Params record's ekf_* block.
-    int n             # filter order (12 or 13)
-    int h0            # first measured filter state: 2 (velocity) or 0 (position)
-    double s[NE]      # scales
-    double qdt[NE]    # process noise per sample, scaled
-    double r0, r1     # measurement noise variance per sample, scaled
-    double alpha0, alpha1, fade_tau
+cdef extern from "ekf_lanes.h" nogil:
+    # Rows of the EKF's per-run parameters (row r of run b is EQ[r * w + b]); the step of a
+    # block of w runs (w = 1, 2, 4 or 8), n the filter order.
+    enum:
+        EQ_S, EQ_QDT, EQ_R0, EQ_R1, EQ_ALPHA0, EQ_ALPHA1, EQ_FADE_TAU, NEQ
+    void ekf_update(int w, const Uniform* U, int n, const double* EQ, double* X,
+                    const double* zx, const double* zy, double* C)
+    void ekf_propagate(int w, const Uniform* U, int n, const double* EQ, const double* X,
+                       const double* ux, const double* uy, const double* alpha, double* C)
+    void ekf_rk4(int w, const Uniform* U, int n, const double* Q, double* X, const double* wc,
+                 const double* I)
+    void ekf_check(int w, int n, const double* Q, const double* X, const double* C, int* status)
 
 
-cdef Ekf make_ekf(const Params* p):
-    cdef Ekf E
-    cdef int i
-    E.n = p.ekf_n
-    E.h0 = 0 if p.meas_pos != 0 else 2
+cdef enum:
+    # A block's workspace, per run: state, covariance (NE x NE), parameters (Lyapunov's and
+    # the EKF's), the stage inputs (3 I_ROWS), and the reading, control, carousel rate and
+    # fading factor of the sample (6).
+    EKF_BLOCK_ENTRIES = NS + NE * NE + NQ + NEQ + 3 * I_ROWS + 6
+
+
+cdef void fill_ekf_lane(const Params* p, double* eq, int w) noexcept nogil:
+    # One run's column of the EKF's per-run parameters, from the record's ekf_* block: the
+    # scales, the process noise per sample, the measurement noise scaled, the fading.
+    cdef int i, h0 = 0 if p.meas_pos != 0 else 2
     for i in range(NE):
-        E.s[i] = p.ekf_s[i]
-        E.qdt[i] = p.ekf_q[i] * p.dt if i < E.n else 0.0
-    E.r0 = p.ekf_r[0] / (E.s[E.h0] * E.s[E.h0])
-    E.r1 = p.ekf_r[1] / (E.s[E.h0 + 1] * E.s[E.h0 + 1])
-    E.alpha0 = p.ekf_alpha
-    E.alpha1 = p.ekf_alpha_end
-    E.fade_tau = p.ekf_fade_tau
-    return E
+        eq[(EQ_S + i) * w] = p.ekf_s[i]
+        eq[(EQ_QDT + i) * w] = p.ekf_q[i] * p.dt if i < p.ekf_n else 0.0
+    eq[EQ_R0 * w] = p.ekf_r[0] / (p.ekf_s[h0] * p.ekf_s[h0])
+    eq[EQ_R1 * w] = p.ekf_r[1] / (p.ekf_s[h0 + 1] * p.ekf_s[h0 + 1])
+    eq[EQ_ALPHA0 * w] = p.ekf_alpha
+    eq[EQ_ALPHA1 * w] = p.ekf_alpha_end
+    eq[EQ_FADE_TAU * w] = p.ekf_fade_tau
 
 
-cdef inline void ekf_rhs(const Uniform* U, const double* q, const Ekf* E, const double* W,
-                         double wc, double om, double omdot, double bx, double by,
-                         double* dY) noexcept nogil:
-    # Derivatives of Y = [plant x, y, vx, vy, mean x, y, vx, vy, Omega]: the true plant
-    # (eq. 1) and the filter's model of it (eq. 3 without the innovation terms), with the
-    # control of eq. 5 on the mean; Omega-hat moves with Omega'-hat (13 states). W is a
-    # full-layout state (control() reads the estimates there).
-    cdef const double* th = W + S_THETA
-    cdef double ux, uy
-    control(U, q, W, 1, wc, bx, by, &ux, &uy)
-    plant(U, q, W, 1, om, omdot, ux, uy, dY)
-    dY[4] = W[6]
-    dY[5] = W[7]
-    dY[6] = (-th[1] * W[4] - th[3] * W[5] - th[4] * W[6] - th[6] * W[7]
-             + 2.0 * th[0] * W[7] + th[7] * ux)
-    dY[7] = (-th[3] * W[4] - th[2] * W[5] - th[6] * W[6] - th[5] * W[7]
-             - 2.0 * th[0] * W[6] + th[7] * uy)
-    dY[8] = W[S_OMDOT] if E.n == NE else 0.0
+cdef inline double fading_factor(const double* eq, const double* X, int w) noexcept nogil:
+    # The fading factor of this sample: from alpha0 to alpha1 with the time constant tau,
+    # counted from the last reset.
+    if eq[EQ_FADE_TAU * w] > 0.0:
+        return eq[EQ_ALPHA1 * w] + (eq[EQ_ALPHA0 * w] - eq[EQ_ALPHA1 * w]) * exp(
+            -(X[S_CLOCK * w] - X[S_TRESET * w]) / eq[EQ_FADE_TAU * w])
+    return eq[EQ_ALPHA0 * w]
 
 
-cdef inline void ekf_rk4(const Uniform* U, const double* q, const Ekf* E, double* X, double* W,
-                         double wc, const double* e0, const double* e1,
-                         const double* e2) noexcept nogil:
-    # One classical RK4 sub-step of the 9 integrated entries of X (plant, mean, Omega-hat);
-    # the other estimates are constant between samples. W must hold X's other entries.
-    cdef double k1[9]
-    cdef double k2[9]
-    cdef double k3[9]
-    cdef double k4[9]
-    cdef double h = U.h
-    cdef double d0 = (-3.0 * e0[0] + 4.0 * e1[0] - e2[0]) / h
-    cdef double d1 = (e2[0] - e0[0]) / h
-    cdef double d2 = (e0[0] - 4.0 * e1[0] + 3.0 * e2[0]) / h
-    cdef int i
-    for i in range(9):
-        W[i] = X[i]
-    ekf_rhs(U, q, E, W, wc, e0[0], d0, e0[1], e0[2], k1)
-    for i in range(9):
-        W[i] = X[i] + 0.5 * h * k1[i]
-    ekf_rhs(U, q, E, W, wc, e1[0], d1, e1[1], e1[2], k2)
-    for i in range(9):
-        W[i] = X[i] + 0.5 * h * k2[i]
-    ekf_rhs(U, q, E, W, wc, e1[0], d1, e1[1], e1[2], k3)
-    for i in range(9):
-        W[i] = X[i] + h * k3[i]
-    ekf_rhs(U, q, E, W, wc, e2[0], d2, e2[1], e2[2], k4)
-    for i in range(9):
-        X[i] = X[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        W[i] = X[i]
-
-
-cdef inline void ekf_update(const Ekf* E, double* X, double zx, double zy,
-                            double* C) noexcept nogil:
-    # Measurement update at a sample: H picks filter states h0, h0 + 1 (scaled units), so
-    # S = C[h, h] + R and K = C[:, h] S^-1; Joseph form (I - KH) C (I - KH)^T + K R K^T on the
-    # upper triangle, mirrored, so C stays symmetric and positive semi-definite to round-off.
-    cdef int n = E.n, a = E.h0, b = E.h0 + 1, i, j
-    cdef double ka[NE]
-    cdef double kb[NE]
-    cdef double T[NE * NE]
-    cdef double s00, s01, s11, det, i00, i01, i11, ra, rb, v
-    ra = (zx - X[4 + a]) / E.s[a]
-    rb = (zy - X[4 + b]) / E.s[b]
-    s00 = C[NE * a + a] + E.r0
-    s01 = C[NE * a + b]
-    s11 = C[NE * b + b] + E.r1
-    det = s00 * s11 - s01 * s01
-    i00 = s11 / det
-    i01 = -s01 / det
-    i11 = s00 / det
-    for i in range(n):
-        ka[i] = C[NE * i + a] * i00 + C[NE * i + b] * i01
-        kb[i] = C[NE * i + a] * i01 + C[NE * i + b] * i11
-        X[4 + i] = X[4 + i] + E.s[i] * (ka[i] * ra + kb[i] * rb)
-    # T = (I - KH) C, then C = T (I - KH)^T + K R K^T.
-    for i in range(n):
-        for j in range(n):
-            T[NE * i + j] = C[NE * i + j] - ka[i] * C[NE * a + j] - kb[i] * C[NE * b + j]
-    for i in range(n):
-        for j in range(i, n):
-            v = (T[NE * i + j] - T[NE * i + a] * ka[j] - T[NE * i + b] * kb[j]
-                 + E.r0 * ka[i] * ka[j] + E.r1 * kb[i] * kb[j])
-            C[NE * i + j] = v
-            C[NE * j + i] = v
-
-
-cdef inline void ekf_propagate(const Uniform* U, const Ekf* E, const double* X,
-                               double ux, double uy, double alpha, double* C) noexcept nogil:
-    # C <- alpha Phi C Phi^T + Q dt over one sample, Phi = I + F dt + F^2 dt^2 / 2 with the
-    # Jacobian F of the filter's model at the mean and the control of the sample instant (in
-    # scaled coordinates, Fs = S^-1 F S). Only the rows of x, y, vx, vy (and Omega, in the
-    # 13-state filter) of F are nonzero, so Phi differs from I in rows 0-3 (M below) and at
-    # (4, 12): Phi C Phi^T changes only in rows and columns 0-4.
-    cdef const double* s = E.s
-    cdef const double* th = X + S_THETA
-    cdef int n = E.n, i, j, k
-    cdef double dt = U.dt, hdt2 = 0.5 * U.dt * U.dt
-    cdef double f2[NE]
-    cdef double f3[NE]
-    cdef double M[4 * NE]
-    cdef double T[5 * NE]
-    cdef double c02 = s[2] / s[0], c13 = s[3] / s[1], f412, g2, g3, acc
-    for j in range(NE):
-        f2[j] = 0.0
-        f3[j] = 0.0
-    # Rows vx', vy' of Fs (the regressors of eq. 3 and the state coupling).
-    f2[0] = -th[1] * s[0] / s[2]
-    f2[1] = -th[3] * s[1] / s[2]
-    f2[2] = -th[4]
-    f2[3] = (2.0 * th[0] - th[6]) * s[3] / s[2]
-    f2[4] = 2.0 * X[7] * s[4] / s[2]
-    f2[5] = -X[4] * s[5] / s[2]
-    f2[7] = -X[5] * s[7] / s[2]
-    f2[8] = -X[6] * s[8] / s[2]
-    f2[10] = -X[7] * s[10] / s[2]
-    f2[11] = ux * s[11] / s[2]
-    f3[0] = -th[3] * s[0] / s[3]
-    f3[1] = -th[2] * s[1] / s[3]
-    f3[2] = -(th[6] + 2.0 * th[0]) * s[2] / s[3]
-    f3[3] = -th[5]
-    f3[4] = -2.0 * X[6] * s[4] / s[3]
-    f3[6] = -X[5] * s[6] / s[3]
-    f3[7] = -X[4] * s[7] / s[3]
-    f3[9] = -X[7] * s[9] / s[3]
-    f3[10] = -X[6] * s[10] / s[3]
-    f3[11] = uy * s[11] / s[3]
-    f412 = s[12] / s[4] if n == NE else 0.0  # row Omega of Fs: f412 e12
-    # M = rows 0-3 of Phi. Rows 0, 1 of Fs are c02 e2, c13 e3, so rows 0, 1 of Fs^2 are
-    # c02 f2, c13 f3; rows 2, 3 of Fs^2 combine f2, f3 and rows 0, 1, 4 of Fs.
-    for j in range(NE):
-        M[j] = hdt2 * c02 * f2[j]
-        M[NE + j] = hdt2 * c13 * f3[j]
-        g2 = f2[2] * f2[j] + f2[3] * f3[j]
-        g3 = f3[2] * f2[j] + f3[3] * f3[j]
-        M[2 * NE + j] = dt * f2[j] + hdt2 * g2
-        M[3 * NE + j] = dt * f3[j] + hdt2 * g3
-    M[0] += 1.0
-    M[2] += dt * c02
-    M[NE + 1] += 1.0
-    M[NE + 3] += dt * c13
-    M[2 * NE + 2] += 1.0 + hdt2 * f2[0] * c02
-    M[2 * NE + 3] += hdt2 * f2[1] * c13
-    M[2 * NE + 12] += hdt2 * f2[4] * f412
-    M[3 * NE + 2] += hdt2 * f3[0] * c02
-    M[3 * NE + 3] += 1.0 + hdt2 * f3[1] * c13
-    M[3 * NE + 12] += hdt2 * f3[4] * f412
-    # T = rows 0-4 of Phi C (row 4 of Phi is e4 + dt f412 e12).
-    for i in range(4):
-        for j in range(n):
-            acc = 0.0
-            for k in range(n):
-                acc = acc + M[NE * i + k] * C[NE * k + j]
-            T[NE * i + j] = acc
-    for j in range(n):
-        T[4 * NE + j] = C[4 * NE + j] + dt * f412 * C[12 * NE + j]
-    # Rows 0-4 of Phi C Phi^T = T Phi^T on the upper triangle; the rest of C is unchanged.
-    for i in range(5):
-        for j in range(i, 4):
-            acc = 0.0
-            for k in range(n):
-                acc = acc + T[NE * i + k] * M[NE * j + k]
-            C[NE * i + j] = acc
-        C[NE * i + 4] = T[NE * i + 4] + dt * f412 * T[NE * i + 12]
-        for j in range(5, n):
-            C[NE * i + j] = T[NE * i + j]
-    # Fading memory (alpha >= 1 discounts old information) and the process noise; mirrored,
-    # so C stays exactly symmetric.
-    for i in range(n):
-        for j in range(i, n):
-            C[NE * i + j] = alpha * C[NE * i + j]
-        C[NE * i + i] = C[NE * i + i] + E.qdt[i]
-        for j in range(i + 1, n):
-            C[NE * j + i] = C[NE * i + j]
-
-
-cdef inline int ekf_check(const double* q, const Ekf* E, const double* X,
-                          const double* C) noexcept nogil:
-    cdef int i
+cdef void ekf_load_run(const Batch* B, Py_ssize_t rb, int n, double* X, double* C,
+                       int w) noexcept nogil:
+    # Run rb's state and covariance (n x n, row-major) into its column of a block.
+    cdef int i, j
     for i in range(NS):
-        if not isfinite(X[i]):
-            return STATUS_NONFINITE
-    for i in range(E.n):
-        if not isfinite(C[(NE + 1) * i]):
-            return STATUS_NONFINITE
-    if (fabs(X[0]) > q[Q_RUNAWAY] or fabs(X[1]) > q[Q_RUNAWAY]
-            or fabs(X[4]) > q[Q_RUNAWAY] or fabs(X[5]) > q[Q_RUNAWAY]):
-        return STATUS_RUNAWAY
-    return STATUS_OK
+        X[i * w] = B.state[rb * NS + i]
+    for i in range(NE * NE):
+        C[i * w] = 0.0
+    for i in range(n):
+        for j in range(n):
+            C[(NE * i + j) * w] = B.gamma[rb * n * n + n * i + j]
+
+
+cdef void ekf_save_run(const Batch* B, Py_ssize_t rb, int n, const double* X, const double* C,
+                       int w) noexcept nogil:
+    cdef int i, j
+    for i in range(NS):
+        B.state[rb * NS + i] = X[i * w]
+    for i in range(n):
+        for j in range(n):
+            B.gamma[rb * n * n + n * i + j] = C[(NE * i + j) * w]
+
+
+cdef void ekf_run_block(lanes* block, const Uniform* U, int n, const Batch* B,
+                        Py_ssize_t b0) noexcept nogil:
+    # Runs b0 .. b0 + W - 1 of the batch, in lockstep over its samples (the steps of
+    # docs/kernel.md, "EKF observer", "One sample k"). block is the workspace
+    # (EKF_BLOCK_ENTRIES entries of W runs); a run that diverges is frozen (its state,
+    # covariance and status kept as of that sample) while the others go on.
+    cdef int W = sizeof(lanes) // sizeof(double)
+    cdef double* X = &block[0].v[0]
+    cdef double* C = X + NS * W
+    cdef double* Q = C + NE * NE * W
+    cdef double* EQ = Q + NQ * W
+    cdef double* I = EQ + NEQ * W
+    cdef double* zx = I + 3 * I_ROWS * W
+    cdef double* zy = zx + W
+    cdef double* ux = zy + W
+    cdef double* uy = ux + W
+    cdef double* wc = uy + W
+    cdef double* alpha = wc + W
+    cdef const double* exo[MAXW]
+    cdef const double* noise[MAXW]
+    cdef const double* e
+    cdef double* x
+    cdef double* q
+    cdef double* row
+    cdef bint live[MAXW]
+    cdef int st[MAXW]
+    cdef int b, i, s, nlive = W, sub = U.sub
+    cdef Py_ssize_t k, rb
+    for b in range(W):
+        rb = b0 + b
+        fill_lane(&B.par[rb], Q + b, W)
+        fill_ekf_lane(&B.par[rb], EQ + b, W)
+        exo[b] = B.exo + rb * B.exo_run
+        noise[b] = B.noise + rb * B.noise_run
+        live[b] = True
+        B.status[rb] = STATUS_OK
+        B.steps[rb] = 0
+        ekf_load_run(B, rb, n, X + b, C + b, W)
+
+    for k in range(B.n):
+        # 0. The reading of this sample instant (after the ADC in sampled mode), the carousel's
+        # rate (constant over the sample); a detected change re-opens the Omega and parameter
+        # block of the covariance.
+        for b in range(W):
+            x = X + b
+            q = Q + b
+            wc[b] = carousel_rate(q, W, x[S_CLOCK * W])
+            read_sensor(U, q, x, W, noise[b][k * B.noise_row], noise[b][k * B.noise_row + 1],
+                        &zx[b], &zy[b])
+            if change_detected(U, q, x, W, zx[b], zy[b]):
+                for i in range(8):
+                    C[(NE + 1) * (4 + i) * W + b] = (C[(NE + 1) * (4 + i) * W + b]
+                                                     + Q[(Q_RESET + i) * W + b])
+        # 1. Measurement update of the mean and the covariance.
+        ekf_update(W, U, n, EQ, X, zx, zy, C)
+        for b in range(W):
+            x = X + b
+            q = Q + b
+            e = exo[b] + 2 * k * sub * B.exo_row
+            # 2. Sampled mode: the DAC gets the control computed from the updated estimate.
+            if U.sampled:
+                sample_control(U, q, x, W, wc[b], e[1], e[2])
+            control(U, q, x, W, wc[b], e[1], e[2], &ux[b], &uy[b])
+            if B.trace != NULL and k % B.decimate == 0 and live[b]:
+                row = B.trace + (b0 + b) * B.trace_run + (k // B.decimate) * B.trace_row
+                for i in range(T_UX):
+                    row[i * B.trace_col] = x[i * W]  # the state's first T_UX entries (contract.h)
+                row[T_UX * B.trace_col] = ux[b]
+                row[T_UY * B.trace_col] = uy[b]
+                row[T_ZX * B.trace_col] = zx[b]
+                row[T_ZY * B.trace_col] = zy[b]
+            alpha[b] = fading_factor(EQ + b, x, W)
+        # 3. Covariance to the next sample, Jacobian at the updated mean.
+        ekf_propagate(W, U, n, EQ, X, ux, uy, alpha, C)
+        # 4. Plant and mean together, continuous control from the mean (or the DAC's u); the
+        # stages' inputs as the Lyapunov kernel's: Omega, Omega' (from the parabola through
+        # the three instants), bx, by at the sub-step's start, middle and end.
+        for s in range(sub):
+            for b in range(W):
+                e = exo[b] + 2 * (k * sub + s) * B.exo_row
+                for i in range(3):
+                    I[I_ROWS * i * W + b] = e[i * B.exo_row]
+                    I[(I_ROWS * i + 2) * W + b] = e[i * B.exo_row + 1]
+                    I[(I_ROWS * i + 3) * W + b] = e[i * B.exo_row + 2]
+                I[W + b] = (-3.0 * I[b] + 4.0 * I[I_ROWS * W + b] - I[2 * I_ROWS * W + b]) / U.h
+                I[(I_ROWS + 1) * W + b] = (I[2 * I_ROWS * W + b] - I[b]) / U.h
+                I[(2 * I_ROWS + 1) * W + b] = (I[b] - 4.0 * I[I_ROWS * W + b]
+                                               + 3.0 * I[2 * I_ROWS * W + b]) / U.h
+            ekf_rk4(W, U, n, Q, X, wc, I)
+        for b in range(W):
+            X[S_CLOCK * W + b] = X[S_CLOCK * W + b] + U.dt
+        # 5. The divergence check.
+        ekf_check(W, n, Q, X, C, st)
+        for b in range(W):
+            if not live[b]:
+                continue
+            rb = b0 + b
+            B.steps[rb] = k + 1
+            if st[b] != STATUS_OK:
+                B.status[rb] = st[b]
+                live[b] = False
+                nlive -= 1
+                ekf_save_run(B, rb, n, X + b, C + b, W)
+        if nlive == 0:
+            break
+    for b in range(W):
+        if live[b]:
+            ekf_save_run(B, b0 + b, n, X + b, C + b, W)
+
+
+def simulate_ekf_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
+                       double[:, ::1] state, double[:, ::1] cov, double[:, :, :] trace,
+                       int decimate, int block=DEFAULT_BLOCK):
+    """Advance a batch of runs with the EKF observer by ``noise.shape[1]`` samples, in lockstep.
+
+    Run b is what :func:`simulate_ekf` does with ``p[b]``, ``exo[b]``, ``noise[b]``,
+    ``state[b]``, ``cov[b]`` and ``trace[b]``, bit for bit (``docs/kernel.md``, "EKF
+    observer"). The arrays are those of :func:`simulate_batch`, ``cov`` ``(B, n * n)`` in place
+    of Gamma. The runs must share their flags, sample period, sub-steps and filter order
+    ``ekf_n`` (ValueError otherwise). A run that diverges stops alone: its state and
+    covariance are kept as of that sample, the others go on. ``block`` is the widest block of
+    runs stepped side by side (1, 2, 4 or 8); it changes no result, only the speed. Returns
+    ``(status, steps, kernel_seconds)``: two arrays of B entries and the batch's kernel time.
+    """
+    cdef const Params[::1] par = read_records(p, False)
+    cdef Py_ssize_t nb = par.shape[0], n = noise.shape[1], b
+    cdef Uniform U = uniform_of(&par[0])
+    cdef Uniform Ub
+    cdef int order = par[0].ekf_n
+    if order != 12 and order != NE:
+        raise ValueError(f"the filter order ekf_n must be 12 or 13, got {order}")
+    if (exo.shape[0] != nb or noise.shape[0] != nb or state.shape[0] != nb or cov.shape[0] != nb
+            or trace.shape[0] != nb):
+        raise ValueError(f"exo, noise, state, cov and trace must hold {nb} runs")
+    if state.shape[1] != NS or cov.shape[1] != order * order:
+        raise ValueError(f"state must have {NS} entries and cov {order * order}")
+    if exo.strides[2] != sizeof(double) or noise.strides[2] != sizeof(double):
+        raise ValueError("the rows of exo and noise must be contiguous")
+    for b in range(nb):
+        Ub = uniform_of(&par[b])
+        if not same_structure(&U, &Ub) or par[b].ekf_n != order:
+            raise ValueError(
+                f"run {b} of the batch differs in structure (flags, dt, sub, ekf_n) from run 0")
+    if block not in (1, 2, 4, 8):
+        raise ValueError(f"block must be 1, 2, 4 or 8, got {block}")
+    cdef bint record = check_inputs(U.sub, exo[0], noise[0], trace[0], decimate)
+    status = np.zeros(nb, dtype=np.intc)
+    steps = np.zeros(nb, dtype=np.intp)
+    cdef int[::1] status_v = status
+    cdef Py_ssize_t[::1] steps_v = steps
+    cdef Batch B
+    B.par = &par[0]
+    B.exo = &exo[0, 0, 0]
+    B.exo_run = exo.strides[0] // sizeof(double)
+    B.exo_row = exo.strides[1] // sizeof(double)
+    B.noise = &noise[0, 0, 0]
+    B.noise_run = noise.strides[0] // sizeof(double)
+    B.noise_row = noise.strides[1] // sizeof(double)
+    B.state = &state[0, 0]
+    B.gamma = &cov[0, 0]  # the covariances, n * n a run
+    B.trace = &trace[0, 0, 0] if record else NULL
+    B.trace_run = trace.strides[0] // sizeof(double)
+    B.trace_row = trace.strides[1] // sizeof(double)
+    B.trace_col = trace.strides[2] // sizeof(double)
+    B.n = n
+    B.decimate = decimate
+    B.status = &status_v[0]
+    B.steps = &steps_v[0]
+    # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
+    cdef double* ws = NULL
+    if posix_memalign(<void**>&ws, 64, EKF_BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:
+        raise MemoryError()
+    cdef double t_start, t_end
+    cdef Py_ssize_t b0 = 0
+    with nogil:
+        t_start = now()
+        # Blocks of 8, 4, 2, 1 (no wider than block): every run in a block of a known width.
+        while b0 < nb:
+            if nb - b0 >= 8 and block >= 8:
+                ekf_run_block(<lane8*>ws, &U, order, &B, b0)
+                b0 += 8
+            elif nb - b0 >= 4 and block >= 4:
+                ekf_run_block(<lane4*>ws, &U, order, &B, b0)
+                b0 += 4
+            elif nb - b0 >= 2 and block >= 2:
+                ekf_run_block(<lane2*>ws, &U, order, &B, b0)
+                b0 += 2
+            else:
+                ekf_run_block(<lane1*>ws, &U, order, &B, b0)
+                b0 += 1
+        t_end = now()
+    free(ws)
+    return status, steps, t_end - t_start
 
 
 def simulate_ekf(p, const double[:, ::1] exo, const double[:, ::1] noise,
@@ -905,85 +955,19 @@ def simulate_ekf(p, const double[:, ::1] exo, const double[:, ::1] noise,
     the EKF reads the ``ekf_*`` block of ``p`` too, and ``cov`` is the filter covariance,
     ``n x n`` row-major in scaled coordinates (``n = p["ekf_n"]``, 12 or 13), in place of Gamma.
     ``state`` and ``cov`` are updated in place. Returns ``(status, steps_done,
-    kernel_seconds)``.
+    kernel_seconds)``. A batch of one of :func:`simulate_ekf_batch`: the same code.
     """
-    cdef Params par = read_records(p, True)[0]
-    cdef Uniform U = uniform_of(&par)
-    cdef double q[NQ]
-    fill_lane(&par, q, 1)
-    cdef Ekf E = make_ekf(&par)
-    if E.n != 12 and E.n != NE:
-        raise ValueError(f"the filter order ekf_n must be 12 or 13, got {E.n}")
-    if state.shape[0] != NS or cov.shape[0] != E.n * E.n:
-        raise ValueError(f"state must have {NS} entries and cov {E.n * E.n}")
-    cdef Py_ssize_t n = noise.shape[0]
-    cdef bint record = check_inputs(U.sub, exo, noise, trace, decimate)
-
-    cdef double X[NS]
-    cdef double W[NS]
-    cdef double C[NE * NE]
-    cdef double ux, uy, zx, zy, alpha, wc, t_start, t_end
-    cdef Py_ssize_t k, i, j, row = 0, steps = 0
-    cdef int status = STATUS_OK, s
-    cdef const double* e
-    for i in range(NS):
-        X[i] = state[i]
-    for i in range(NE * NE):
-        C[i] = 0.0
-    for i in range(E.n):
-        for j in range(E.n):
-            C[NE * i + j] = cov[E.n * i + j]
-
-    with nogil:
-        t_start = now()
-        for k in range(n):
-            e = &exo[2 * k * U.sub, 0]
-            # 0. The reading of this sample instant (after the ADC in sampled mode).
-            wc = carousel_rate(q, 1, X[S_CLOCK])  # constant over the sample
-            read_sensor(&U, q, X, 1, noise[k, 0], noise[k, 1], &zx, &zy)
-            # A detected change re-opens the Omega and parameter block of the covariance.
-            if change_detected(&U, q, X, 1, zx, zy):
-                for i in range(8):
-                    C[(NE + 1) * (4 + i)] = C[(NE + 1) * (4 + i)] + q[Q_RESET + i]
-            # 1. Measurement update of the mean and the covariance.
-            ekf_update(&E, X, zx, zy, C)
-            # 2. Sampled mode: the DAC gets the control computed from the updated estimate.
-            if U.sampled:
-                sample_control(&U, q, X, 1, wc, e[1], e[2])
-            control(&U, q, X, 1, wc, e[1], e[2], &ux, &uy)
-            if record and k % decimate == 0:
-                for i in range(T_UX):
-                    trace[row, i] = X[i]  # the state's first T_UX entries (contract.h)
-                trace[row, T_UX] = ux
-                trace[row, T_UY] = uy
-                trace[row, T_ZX] = zx
-                trace[row, T_ZY] = zy
-                row += 1
-            # 3. Covariance to the next sample, Jacobian at the updated mean.
-            if E.fade_tau > 0.0:
-                alpha = E.alpha1 + (E.alpha0 - E.alpha1) * exp(-(X[S_CLOCK] - X[S_TRESET]) / E.fade_tau)
-            else:
-                alpha = E.alpha0
-            ekf_propagate(&U, &E, X, ux, uy, alpha, C)
-            # 4. Plant and mean together, continuous control from the mean (or the DAC's u).
-            for i in range(NS):
-                W[i] = X[i]
-            for s in range(U.sub):
-                e = &exo[2 * (k * U.sub + s), 0]
-                ekf_rk4(&U, q, &E, X, W, wc, e, e + 3, e + 6)
-            X[S_CLOCK] = X[S_CLOCK] + U.dt
-            steps = k + 1
-            status = ekf_check(q, &E, X, C)
-            if status != STATUS_OK:
-                break
-        t_end = now()
-
-    for i in range(NS):
-        state[i] = X[i]
-    for i in range(E.n):
-        for j in range(E.n):
-            cov[E.n * i + j] = C[NE * i + j]
-    return status, steps, t_end - t_start
+    records = np.asarray(p).reshape(-1)
+    cdef const Params[::1] par = read_records(records, True)
+    cdef int order = par[0].ekf_n
+    if order != 12 and order != NE:
+        raise ValueError(f"the filter order ekf_n must be 12 or 13, got {order}")
+    if state.shape[0] != NS or cov.shape[0] != order * order:
+        raise ValueError(f"state must have {NS} entries and cov {order * order}")
+    status, steps, seconds = simulate_ekf_batch(
+        records, np.asarray(exo)[None], np.asarray(noise)[None], np.asarray(state)[None],
+        np.asarray(cov)[None], np.asarray(trace)[None], decimate)
+    return int(status[0]), int(steps[0]), seconds
 
 
 # =============================================================================================

@@ -45,46 +45,43 @@ ALWAYS void FN(lanes_filter_)(const V* restrict q, const V* restrict th, const V
                - 2.0 * th[0] * eps[2] - q[Q_G2Y] * oy + fy);
 }
 
-/* f(X) of every run of the block. I = [Omega, Omega', bx, by] at the stage, N = the held noise
- * (or, sampled, the innovation of the sample instant), wc = the carousel's rate this sample.
- * Branches on the batch's flags are uniform over the block. */
-ALWAYS void FN(lanes_rhs_)(const Uniform* U, const V* restrict q, const V* restrict X,
-                           const V* restrict wc, const V* restrict I, const V* restrict N,
-                           const V* restrict G, V* restrict dX)
+/* The control of every run at a stage: the DAC's held u (sampled), or eq. 5 now plus beta,
+ * with the virtual carousel's Coriolis force 2 m wc v while it runs (a choice, not a formula:
+ * the bits of u where wc = 0 are those without the carousel). X is a full state (the
+ * estimates, the held control); I = [Omega, Omega', bx, by] at the stage. Shared with the
+ * EKF's step (ekf_lanes_step.h). */
+ALWAYS void FN(lanes_control_)(const Uniform* U, const V* restrict q, const V* restrict X,
+                               const V* restrict wc, const V* restrict I, V* ux, V* uy)
 {
     const V* th = X + S_THETA;
-    const int r0 = U->meas_pos ? 0 : 2;
-    V ux, uy, mh, ex, ey, fx, fy, zqx, zqy, outx, outy, qh;
-    V phix[8], phiy[8], zx[8], zy[8], r[8], gr[8];
-    const V zero = {0};
-    int i, j;
-
-    /* The control: the DAC's held u (sampled), or eq. 5 now plus beta, with the virtual
-     * carousel's Coriolis force 2 m wc v while it runs (a choice, not a formula: the bits of
-     * u where wc = 0 are those without the carousel). */
+    V mh;
     if (U->sampled) {
-        ux = X[S_UHELD];
-        uy = X[S_UHELD + 1];
-    } else {
-        if (U->use_true) {
-            ux = (q[Q_DXX] * X[6] + q[Q_DXY] * X[7] + q[Q_KXX] * X[4] + q[Q_KXY] * X[5]
-                  - q[Q_M] * q[Q_W0SQ] * X[4]);
-            uy = (q[Q_DXY] * X[6] + q[Q_DYY] * X[7] + q[Q_KXY] * X[4] + q[Q_KYY] * X[5]
-                  - q[Q_M] * q[Q_W0SQ] * X[5]);
-            mh = q[Q_M];
-        } else {
-            mh = 1.0 / th[7];
-            ux = mh * (th[4] * X[6] + th[6] * X[7] + th[1] * X[4] + th[3] * X[5]
-                       - q[Q_W0SQ] * X[4]);
-            uy = mh * (th[6] * X[6] + th[5] * X[7] + th[3] * X[4] + th[2] * X[5]
-                       - q[Q_W0SQ] * X[5]);
-        }
-        ux = FN(lanes_turning_)(*wc, ux + 2.0 * mh * *wc * X[7], ux) + I[I_BX];
-        uy = FN(lanes_turning_)(*wc, uy + 2.0 * mh * *wc * -X[6], uy) + I[I_BY];
+        *ux = X[S_UHELD];
+        *uy = X[S_UHELD + 1];
+        return;
     }
+    if (U->use_true) {
+        *ux = (q[Q_DXX] * X[6] + q[Q_DXY] * X[7] + q[Q_KXX] * X[4] + q[Q_KXY] * X[5]
+               - q[Q_M] * q[Q_W0SQ] * X[4]);
+        *uy = (q[Q_DXY] * X[6] + q[Q_DYY] * X[7] + q[Q_KXY] * X[4] + q[Q_KYY] * X[5]
+               - q[Q_M] * q[Q_W0SQ] * X[5]);
+        mh = q[Q_M];
+    } else {
+        mh = 1.0 / th[7];
+        *ux = mh * (th[4] * X[6] + th[6] * X[7] + th[1] * X[4] + th[3] * X[5]
+                    - q[Q_W0SQ] * X[4]);
+        *uy = mh * (th[6] * X[6] + th[5] * X[7] + th[3] * X[4] + th[2] * X[5]
+                    - q[Q_W0SQ] * X[5]);
+    }
+    *ux = FN(lanes_turning_)(*wc, *ux + 2.0 * mh * *wc * X[7], *ux) + I[I_BX];
+    *uy = FN(lanes_turning_)(*wc, *uy + 2.0 * mh * *wc * -X[6], *uy) + I[I_BY];
+}
 
-    /* The true plant in the rotating frame (eq. 1), with the terms the paper leaves out as
-     * the flags ask. */
+/* The true plant in the rotating frame (eq. 1) driven by (ux, uy), with the terms the paper
+ * leaves out as the flags ask: dX[0 .. 3]. Shared with the EKF's step. */
+ALWAYS void FN(lanes_plant_)(const Uniform* U, const V* restrict q, const V* restrict X,
+                             const V* restrict I, V ux, V uy, V* restrict dX)
+{
     dX[0] = X[2];
     dX[1] = X[3];
     dX[2] = (ux - q[Q_DXX] * X[2] - q[Q_DXY] * X[3] - q[Q_KXX] * X[0] - q[Q_KXY] * X[1])
@@ -99,6 +96,24 @@ ALWAYS void FN(lanes_rhs_)(const Uniform* U, const V* restrict q, const V* restr
         dX[2] = dX[2] + I[I_OMDOT] * X[1];
         dX[3] = dX[3] - I[I_OMDOT] * X[0];
     }
+}
+
+/* f(X) of every run of the block. I = [Omega, Omega', bx, by] at the stage, N = the held noise
+ * (or, sampled, the innovation of the sample instant), wc = the carousel's rate this sample.
+ * Branches on the batch's flags are uniform over the block. */
+ALWAYS void FN(lanes_rhs_)(const Uniform* U, const V* restrict q, const V* restrict X,
+                           const V* restrict wc, const V* restrict I, const V* restrict N,
+                           const V* restrict G, V* restrict dX)
+{
+    const V* th = X + S_THETA;
+    const int r0 = U->meas_pos ? 0 : 2;
+    V ux, uy, ex, ey, fx, fy, zqx, zqy, outx, outy, qh;
+    V phix[8], phiy[8], zx[8], zy[8], r[8], gr[8];
+    const V zero = {0};
+    int i, j;
+
+    FN(lanes_control_)(U, q, X, wc, I, &ux, &uy);
+    FN(lanes_plant_)(U, q, X, I, ux, uy, dX);
 
     /* Innovation: measured minus estimated velocity (or position), noise held per sample. */
     if (U->sampled) {

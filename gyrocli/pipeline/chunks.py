@@ -31,9 +31,11 @@ ESTIMATE_ROWS = slice(ROW["xh"], ROW["vyh"] + 1)  # their estimates
 CONTROL_READING_ROWS = slice(ROW["ux"], ROW["zy"] + 1)  # ux, uy, zx, zy
 # Where the true plant parameters go in the kernel's parameter vector.
 TRUE_PARAMETER_ENTRIES = [L.P_M, L.P_KXX, L.P_KYY, L.P_KXY, L.P_DXX, L.P_DYY, L.P_DXY]
-# The fields runs stepped in one kernel call must share (``_core.simulate_batch``).
+# The fields runs stepped in one kernel call must share (``_core.simulate_batch``,
+# ``_core.simulate_ekf_batch``); ``ekf_n``, the EKF's order, is 0 for the Lyapunov observer.
 STRUCTURE_FIELDS = (
     "controller_kind",
+    "ekf_n",
     "meas_pos",
     "centrifugal",
     "angacc",
@@ -198,10 +200,10 @@ class Kernel:
 
                 # Same state layout for what the controller reads; "gamma" is the EKF's covariance.
                 self.p, self.state, self.gamma = ekf_kernel_inputs(sc)
-                self._step = _core.simulate_ekf
+                self._step, self._batch_step = _core.simulate_ekf, _core.simulate_ekf_batch
             else:
                 self.p, self.state, self.gamma = kernel_inputs(sc)
-                self._step = _core.simulate
+                self._step, self._batch_step = _core.simulate, _core.simulate_batch
         check_finite(self.p, self.state, self.gamma)
         self.sc = sc
         self.rng = noise_stream(sc.seed if seed is None else seed)
@@ -220,14 +222,10 @@ class Kernel:
             true = plant_at(true, [], plant.drift, updated * dt)
         return true
 
-    @property
-    def lockstep(self) -> bool:
-        """Whether this run can share kernel calls with others (the Lyapunov observer)."""
-        return self._step is _core.simulate
-
     def structure(self) -> tuple:
-        """What runs stepped in one kernel call share (``_core.simulate_batch``): the flags,
-        the sample period and the sub-steps."""
+        """What runs stepped in one kernel call share (``_core.simulate_batch``,
+        ``_core.simulate_ekf_batch``): the observer, the flags, the sample period and the
+        sub-steps."""
         return tuple(self.p[name].item() for name in STRUCTURE_FIELDS)
 
     def advance(self, k0: int, n: int) -> Chunk:
@@ -282,12 +280,13 @@ class _Ahead:
 
 def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
     """Step samples k0 .. k0 + n - 1 of several runs of one structure in one kernel call
-    (``_core.simulate_batch``), each as ``Kernel.advance`` would alone, bit for bit.
+    (``_core.simulate_batch``, or ``_core.simulate_ekf_batch`` for the EKF observer), each as
+    ``Kernel.advance`` would alone, bit for bit.
 
     Runs of the same rate profile and excitation share one ``exo`` array (a Monte Carlo over
-    seeds computes it once). One run, or an EKF run, is advanced on its own.
+    seeds computes it once). One run is advanced on its own.
     """
-    if len(kernels) == 1 or not all(k.lockstep for k in kernels):
+    if len(kernels) == 1:
         return [k.advance(k0, n) for k in kernels]
     shared: dict[str, np.ndarray] = {}
     ahead = [k._ahead(k0, n, _shared_exogenous(shared, k.sc, k0, n)) for k in kernels]
@@ -302,7 +301,7 @@ def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
     state = np.stack([k.state for k in kernels])
     gamma = np.stack([k.gamma for k in kernels])
     trace = np.empty((count, L.NT, n)).transpose(0, 2, 1)  # each run's trace.T has rows contiguous
-    status, done, secs = _core.simulate_batch(p, exo, noise, state, gamma, trace, 1)
+    status, done, secs = kernels[0]._batch_step(p, exo, noise, state, gamma, trace, 1)
     chunks = []
     for b, k in enumerate(kernels):
         k.state[:] = state[b]  # in place: consumers hold the kernel's arrays
@@ -398,12 +397,10 @@ def start(context: RunContext, consumers: Sequence[Consumer]) -> None:
         consumer.start(context)
 
 
-def lockstep_key(context: RunContext) -> tuple | None:
-    """Runs with equal keys can be driven together (``drive_together``): one structure, one
-    length and the same chunk breaks; None for a run that is driven alone."""
+def lockstep_key(context: RunContext) -> tuple:
+    """Runs with equal keys can be driven together (``drive_together``): one structure (the
+    observer's too), one length and the same chunk breaks."""
     kernel, sim = context.kernel, context.scenario.simulation
-    if not kernel.lockstep:
-        return None
     return (kernel.structure(), context.n_total, sim.chunk_steps, tuple(sorted(context.breaks)))
 
 
