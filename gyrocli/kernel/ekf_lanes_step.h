@@ -7,6 +7,9 @@
 #define V LANES_CAT(lanes_vec, LW)
 #define FN(name) LANES_CAT(name, LW)
 #define ALWAYS static inline __attribute__((always_inline))
+/* The work arrays on the stack: aligned to a cache line, as the block's workspace is, so that
+ * no entry of a block of 4 or 8 straddles two lines. */
+#define LINE __attribute__((aligned(64)))
 
 /* Measurement update at a sample: H picks filter states h0, h0 + 1 (scaled units), so
  * S = C[h, h] + R and K = C[:, h] S^-1; Joseph form (I - KH) C (I - KH)^T + K R K^T on the
@@ -20,7 +23,7 @@ LANES_ATTR void FN(ekf_update_)(const Uniform* U, int n, const double* EQd, doub
     V* restrict C = (V*)Cd;
     const V* s = eq + EQ_S;
     const int a = U->meas_pos ? 0 : 2, b = a + 1;
-    V ka[NE], kb[NE], T[NE * NE];
+    V ka[NE] LINE, kb[NE] LINE, T[NE * NE] LINE;
     V s00, s01, s11, det, i00, i01, i11, ra, rb;
     int i, j;
     ra = (*(const V*)zxd - X[4 + a]) / s[a];
@@ -68,8 +71,8 @@ LANES_ATTR void FN(ekf_propagate_)(const Uniform* U, int n, const double* EQd, c
     const V ux = *(const V*)uxd, uy = *(const V*)uyd, alpha = *(const V*)alphad;
     const double dt = U->dt, hdt2 = 0.5 * U->dt * U->dt;
     const V zero = {0};
-    V f2[NE], f3[NE], M[4 * NE], T[5 * NE];
-    V c02 = s[2] / s[0], c13 = s[3] / s[1], f412, g2, g3, acc;
+    V f2[NE] LINE, f3[NE] LINE, M[4 * NE] LINE, T[5 * NE] LINE;
+    V c02 = s[2] / s[0], c13 = s[3] / s[1], f412, g2, g3;
     int i, j, k;
     for (j = 0; j < NE; j++) {
         f2[j] = zero;
@@ -118,26 +121,47 @@ LANES_ATTR void FN(ekf_propagate_)(const Uniform* U, int n, const double* EQd, c
     M[3 * NE + 3] = M[3 * NE + 3] + (1.0 + hdt2 * f3[1] * c13);
     M[3 * NE + 12] = M[3 * NE + 12] + hdt2 * f3[4] * f412;
     /* T = rows 0-4 of Phi C (row 4 of Phi is e4 + dt f412 e12). Column 12 is read below
-     * (times f412 = 0) in the 12-state filter too: zero there. */
+     * (times f412 = 0) in the 12-state filter too: zero there. Each entry is its sum over k
+     * in order; the four rows' sums of a column advance together (four independent chains,
+     * each C[k, j] loaded once). */
     for (i = 0; i < 5; i++)
         T[NE * i + 12] = zero;
-    for (i = 0; i < 4; i++)
-        for (j = 0; j < n; j++) {
-            acc = zero;
-            for (k = 0; k < n; k++)
-                acc = acc + M[NE * i + k] * C[NE * k + j];
-            T[NE * i + j] = acc;
+    for (j = 0; j < n; j++) {
+        V a0 = zero, a1 = zero, a2 = zero, a3 = zero;
+        for (k = 0; k < n; k++) {
+            const V c = C[NE * k + j];
+            a0 = a0 + M[k] * c;
+            a1 = a1 + M[NE + k] * c;
+            a2 = a2 + M[2 * NE + k] * c;
+            a3 = a3 + M[3 * NE + k] * c;
         }
+        T[j] = a0;
+        T[NE + j] = a1;
+        T[2 * NE + j] = a2;
+        T[3 * NE + j] = a3;
+    }
     for (j = 0; j < n; j++)
         T[4 * NE + j] = C[4 * NE + j] + dt * f412 * C[12 * NE + j];
-    /* Rows 0-4 of Phi C Phi^T = T Phi^T on the upper triangle; the rest of C is unchanged. */
+    /* Rows 0-4 of Phi C Phi^T = T Phi^T on the upper triangle; the rest of C is unchanged.
+     * Row i's four sums against rows 0-3 of Phi advance together; those left of the diagonal
+     * are not stored. */
     for (i = 0; i < 5; i++) {
-        for (j = i; j < 4; j++) {
-            acc = zero;
-            for (k = 0; k < n; k++)
-                acc = acc + T[NE * i + k] * M[NE * j + k];
-            C[NE * i + j] = acc;
+        V a0 = zero, a1 = zero, a2 = zero, a3 = zero;
+        for (k = 0; k < n; k++) {
+            const V t = T[NE * i + k];
+            a0 = a0 + t * M[k];
+            a1 = a1 + t * M[NE + k];
+            a2 = a2 + t * M[2 * NE + k];
+            a3 = a3 + t * M[3 * NE + k];
         }
+        if (i == 0)
+            C[0] = a0;
+        if (i <= 1)
+            C[NE * i + 1] = a1;
+        if (i <= 2)
+            C[NE * i + 2] = a2;
+        if (i <= 3)
+            C[NE * i + 3] = a3;
         C[NE * i + 4] = T[NE * i + 4] + dt * f412 * T[NE * i + 12];
         for (j = 5; j < n; j++)
             C[NE * i + j] = T[NE * i + j];
@@ -184,7 +208,7 @@ LANES_ATTR void FN(ekf_rk4_)(const Uniform* U, int n, const double* Qd, double* 
     const V* wc = (const V*)wcd;
     const V* I = (const V*)Id;
     const double h = U->h;
-    V k1[EKF_NY], k2[EKF_NY], k3[EKF_NY], k4[EKF_NY], tmp[NS];
+    V k1[EKF_NY] LINE, k2[EKF_NY] LINE, k3[EKF_NY] LINE, k4[EKF_NY] LINE, tmp[NS] LINE;
     int m;
     /* The stage's state: what the right-hand side reads besides the integrated entries (the
      * other estimates, Omega'-hat, the held control) as they stand this sample. */
@@ -244,5 +268,6 @@ LANES_ATTR void FN(ekf_check_)(int n, const double* Qd, const double* Xd, const 
 #undef V
 #undef FN
 #undef ALWAYS
+#undef LINE
 #undef LW
 #undef LANES_ATTR
