@@ -233,29 +233,32 @@ LANES_ATTR void FN(ekf_rk4_)(const Uniform* U, int n, const double* Qd, double* 
 }
 
 /* Each run's status after a sample (contract.h's STATUS_*): NONFINITE when an entry of its
- * state or of C's diagonal is not finite (x * 0 is NaN exactly then), else RUNAWAY when the
- * plant's or the estimated position leaves the runaway bound. */
+ * state or of C's diagonal is not finite (x * 0 is NaN exactly then, and a sum with a NaN is
+ * NaN; four sums, so that none waits long for another), else RUNAWAY when the plant's or the
+ * estimated position leaves the runaway bound. */
 LANES_ATTR void FN(ekf_check_)(int n, const double* Qd, const double* Xd, const double* Cd,
                                int* status)
 {
     const V* restrict X = (const V*)Xd;
     const V* restrict C = (const V*)Cd;
     const V zero = {0};
-    V bad0 = zero, bad1 = zero;
-    const double* bad = (const double*)&bad0;
+    V bad0 = zero, bad1 = zero, bad2 = zero, bad3 = zero, bad LINE;
+    const double* sum = (const double*)&bad;
     const double* lim = Qd + Q_RUNAWAY * LW;
     int i, b;
-    for (i = 0; i + 1 < NS; i += 2) {
+    for (i = 0; i + 3 < NS; i += 4) {
         bad0 = bad0 + X[i] * 0.0;
         bad1 = bad1 + X[i + 1] * 0.0;
+        bad2 = bad2 + X[i + 2] * 0.0;
+        bad3 = bad3 + X[i + 3] * 0.0;
     }
-    if (NS % 2)
-        bad0 = bad0 + X[NS - 1] * 0.0;
+    for (; i < NS; i++)
+        bad0 = bad0 + X[i] * 0.0;
     for (i = 0; i < n; i++)
         bad1 = bad1 + C[(NE + 1) * i] * 0.0;
-    bad0 = bad0 + bad1;
+    bad = (bad0 + bad1) + (bad2 + bad3);
     for (b = 0; b < LW; b++) {
-        if (bad[b] != bad[b])
+        if (sum[b] != sum[b])
             status[b] = STATUS_NONFINITE;
         else if (fabs(Xd[b]) > lim[b] || fabs(Xd[LW + b]) > lim[b]
                  || fabs(Xd[4 * LW + b]) > lim[b] || fabs(Xd[5 * LW + b]) > lim[b])
