@@ -14,11 +14,12 @@ contract_pxi = custom_target('contract.pxi',
 
 # Bit-identical runs, alone or in a batch, on any x86-64: no FMA contraction, no reassociation
 # (never -ffast-math), transcendental functions from libm one value at a time. Without trapping
-# math the compiler may compute both sides of a choice and select, and with more alias checks
-# it vectorises the loops over a block's runs, which read and write more arrays than its
-# default of 10 checks allows; neither changes a result (docs/kernel.md, "Batches").
-kernel_c_args = ['-O3', '-ffp-contract=off', '-fno-trapping-math',
-  '--param=vect-max-version-for-alias-checks=200']
+# math the compiler may compute both sides of a choice and select, which changes no result
+# (docs/kernel.md, "Batches"). tests/test_kernel_isa.py builds the step with these flags for
+# baseline x86-64 and for AVX2 and compares the bits.
+# The vector types of lanes.h pass through always-inlined helpers only, so GCC's note that
+# their calling convention differs between instruction sets (-Wpsabi) concerns no call.
+kernel_c_args = ['-O3', '-ffp-contract=off', '-fno-trapping-math', '-Wno-psabi']
 
 py.extension_module('_core',
   'gyrocli/kernel/_core.pyx', contract_pxi,

@@ -35,11 +35,15 @@ TRACE_DTYPE = np.asarray(<TraceRow[:1]>(&_trace_example)).dtype
 # sub-steps (Uniform, read from the first run; simulate_batch refuses a batch that differs).
 # Everything else (the plant, the gains, the noise, the seeds) is per run. The state, the gain
 # matrix and the per-run parameters are laid out run-innermost, [entry][run], in blocks of
-# 1, 2, 4 or 8 runs (the lane types below): every inner loop runs over a block's runs with a
-# width the compiler knows, so it vectorises them. A single run is a block of one, through the
-# same code. Each run's arithmetic is the scalar arithmetic, in the same order: no operation
-# combines two runs, and the build forbids FMA contraction and reassociation (meson.build), so
-# a run gives the same bits alone or in any batch.
+# 1, 2, 4 or 8 runs (the lane types below). The RK4 step and the update of Gamma are C
+# (lanes.h): an entry of a block is one GCC vector of W doubles, so one statement steps the
+# block's runs at once and a stage's values stay in registers; the blocks of 4 and 8 are built
+# for baseline x86-64 and for AVX2, the loader picking one by the CPU's features. What happens
+# once per sample (the reading, the sampled controller, the trace, the detector) is here, run
+# by run. A single run is a block of one, through the same code. Each run's arithmetic is the
+# scalar arithmetic, in the same order: no operation combines two runs, and the build forbids
+# FMA contraction and reassociation (meson.build), so a run gives the same bits alone, in any
+# batch, and on either instruction set (tests/test_batch.py, tests/test_kernel_isa.py).
 # =============================================================================================
 
 cdef extern from "lanes.h" nogil:
@@ -565,9 +569,10 @@ cdef inline double now() noexcept nogil:
     return ts.tv_sec + 1e-9 * ts.tv_nsec
 
 
-# The widest block simulate_batch uses unless told. On the reference machine no wider block
-# measured faster per run than one run at a time (docs/performance.md; measure yours with
-# python benchmarks/bench_sweep.py --kernel-only), so runs are stepped one by one by default.
+# The widest block simulate_batch uses unless told: on the reference machine blocks of 4 (one
+# AVX2 register an entry) step a run 2.4-3x faster than one at a time, blocks of 8 (two
+# registers an entry, and more than the registers hold) only 1.2-1.5x (docs/performance.md;
+# measure yours with python benchmarks/bench_sweep.py --kernel-only).
 DEFAULT_BLOCK = 4
 
 

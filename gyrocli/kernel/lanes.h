@@ -92,7 +92,9 @@ enum { I_OM = 0, I_OMDOT = 1, I_BX = 2, I_BY = 3, I_ROWS = 4 };
 #define LANES_CAT_(a, b) a##b
 #define LANES_CAT(a, b) LANES_CAT_(a, b)
 
-#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__)) && !defined(__clang__)
+/* LANES_NO_CLONES: the baseline code only (tests/test_kernel_isa.py compares the two). */
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__)) && !defined(__clang__) \
+    && !defined(LANES_NO_CLONES)
 #define LANES_WIDE __attribute__((target_clones("avx2", "default")))
 #else
 #define LANES_WIDE
