@@ -10,9 +10,10 @@
    thread's CPU time, so time the scheduler gives other processes is not counted): ns per run
    and sample, what that makes in runs/s per core for the 1 s run, and the arithmetic rate,
    GFLOP/s, against the core's peak. The floating-point operations of a sample are counted
-   from the step in ``gyrocli/kernel/_core.pyx`` (:func:`flops_per_sample`); the peak is the
+   from the step (``gyrocli/kernel/lanes_step.h``, :func:`flops_per_sample`); the peak is the
    clock times the doubles per vector times two vector pipes times two for FMA (Zen 2/3,
-   Skylake and later have two FMA pipes per core), from the CPU's flags.
+   Skylake and later have two FMA pipes per core), from the CPU's flags; beside it the peak
+   of what the kernel may issue, without FMA (bit-identity forbids contraction), AVX2 at most.
 2. Per-run overhead beyond the kernel: first in this process by CPU time (the pipeline from
    scenario to metrics for 8 seeds, one at a time and together, against the kernel's own CPU
    time for a whole run, interleaved), then from the 1-worker sweep's records: each run is
@@ -69,7 +70,7 @@ TINY = {
 
 def flops_per_sample(sub: int = 1) -> int:
     """Floating-point operations (add, subtract, multiply, divide; negations, copies and
-    comparisons not counted) of one sample of the paper's case, counted from ``_core.pyx``:
+    comparisons not counted) of one sample of the paper's case, counted from ``lanes_step.h``:
     continuous control, velocity measured, the filtered regressor on the augmented error,
     least-squares gain, no carousel, no detector."""
     stage = (
@@ -110,7 +111,10 @@ def cpu() -> dict:
         "width": width,
         "fma": fma == 2,
         "peak": ghz * width * 2 * fma,  # two vector pipes per core
-        "baseline_peak": ghz * 2 * 2,  # what the baseline x86-64 build can issue: SSE2, no FMA
+        # What the kernel's code can issue: no FMA (bit-identity forbids contraction), and the
+        # AVX2 build where the CPU has it, else the baseline x86-64 build's SSE2.
+        "kernel_peak": ghz * min(width, 4) * 2,
+        "baseline_peak": ghz * 2 * 2,
     }
 
 
@@ -155,7 +159,8 @@ def kernel_report(batches: list[int], n: int, rounds: int) -> None:
     print(
         f"CPU: {info['model']}, {info['ghz']:.2f} GHz, {info['width']} doubles per vector"
         f"{', FMA' if info['fma'] else ''}: peak {info['peak']:.1f} GFLOP/s per core "
-        f"(baseline x86-64 build, SSE2 without FMA: {info['baseline_peak']:.1f}); {load_note()}"
+        f"; without FMA, which bit-identity forbids: {info['kernel_peak']:.1f} (AVX2), "
+        f"{info['baseline_peak']:.1f} (baseline x86-64, SSE2); {load_note()}"
     )
     print(f"kernel, paper's case, {flops} flop per sample (counted from the step), {n} samples:")
     widths = [w for w in (1, 2, 4, 8) if w <= max(batches)]
@@ -168,7 +173,8 @@ def kernel_report(batches: list[int], n: int, rounds: int) -> None:
             gflops = flops / s / 1e9
             cells.append(
                 f"block {block}: {s * 1e9:5.0f} ns = {1 / (s * samples):5.2f} runs/s/core, "
-                f"{gflops:4.2f} GFLOP/s ({gflops / info['peak']:.0%} of peak)"
+                f"{gflops:4.2f} GFLOP/s ({gflops / info['peak']:.0%} of peak, "
+                f"{gflops / info['kernel_peak']:.0%} without FMA)"
             )
         print(f"  batch {batch:2d} | " + " | ".join(cells))
     print(f"  (the default block is {_core.DEFAULT_BLOCK}; {load_note()})")
