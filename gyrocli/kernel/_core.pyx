@@ -429,6 +429,7 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     cdef double* row
     cdef double zx, zy, ux, uy
     cdef bint live[MAXW]
+    cdef bint recorded
     cdef int st[MAXW]
     cdef int b, i, s, nlive = W, sub = U.sub
     cdef Py_ssize_t k, rb
@@ -448,6 +449,7 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     for k in range(B.n):
         # What happens once per sample, run by run: the reading, the sampled controller, the
         # trace row, the change detector.
+        recorded = B.trace != NULL and k % B.decimate == 0
         for b in range(W):
             x = X + b
             q = Q + b
@@ -463,7 +465,7 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
             else:
                 N[b] = noise[b][k * B.noise_row]
                 N[W + b] = noise[b][k * B.noise_row + 1]
-            if B.trace != NULL and k % B.decimate == 0 and live[b]:
+            if recorded and live[b]:
                 row = B.trace + (b0 + b) * B.trace_run + (k // B.decimate) * B.trace_row
                 for i in range(T_UX):
                     row[i * B.trace_col] = x[i * W]  # the state's first T_UX entries (contract.h)
