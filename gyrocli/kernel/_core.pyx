@@ -8,7 +8,7 @@ record, the state and the trace is ``contract.h``, the one definition every side
 Nothing here allocates or touches Python objects inside the step loop.
 """
 
-from libc.math cimport cos, exp, fabs, floor, isfinite, sin, sqrt
+from libc.math cimport cos, exp, floor, sin, sqrt
 from libc.stdlib cimport free
 from posix.stdlib cimport posix_memalign
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
