@@ -11,6 +11,7 @@ reports is the union of their parts; adding a metric is adding a consumer.
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -85,6 +86,52 @@ def sampled_truth(
     per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
     truth, carry = running_integral(carry, per_sample[:done])
     return om[: 2 * done * sub : 2 * sub], truth, carry
+
+
+class ChunkSignals:
+    """The exogenous signals of samples k0 .. k0 + n - 1 (the kernel's ``exo``) and the truth
+    they give, read-only: shared by every run of the same signals in this process.
+
+    A Monte Carlo over seeds, or a grid over gains, repeats the same rate profile and
+    excitation run after run: sampling them at every RK4 half-step and integrating the true
+    angle cost more than any consumer of a chunk, so each is done once (``chunk_signals``).
+    """
+
+    def __init__(self, exo: np.ndarray) -> None:
+        exo.setflags(write=False)
+        self.exo = exo
+        self._truths: dict[tuple, tuple[np.ndarray, np.ndarray, float]] = {}
+
+    def truth(self, done: int, sub: int, dt: float, carry: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """``sampled_truth`` of these signals, computed once for each (done, carry)."""
+        key = (done, sub, dt, carry)
+        if key not in self._truths:
+            omega, truth, end = sampled_truth(self.exo, done, sub, dt, carry)
+            omega = np.ascontiguousarray(omega)
+            for a in (omega, truth):
+                a.setflags(write=False)
+            self._truths[key] = (omega, truth, end)
+        return self._truths[key]
+
+
+# How many chunks' signals a process keeps (each ~6.5 MB at 100 k samples): a run's chunks
+# and those of another profile interleaved with it in a batch.
+SHARED_CHUNKS = 4
+_SHARED: OrderedDict[str, ChunkSignals] = OrderedDict()
+
+
+def chunk_signals(sc: Scenario, k0: int, n: int) -> ChunkSignals:
+    """``exogenous(sc, k0, n)`` and its truth, computed once for every run of the same
+    signals (rate profile, excitation, sample rate, sub-steps, length) in this process."""
+    sim = sc.simulation
+    key = repr((sc.rate, sc.excitation, sim.sample_rate, sim.substeps, sim.duration, k0, n))
+    signals = _SHARED.pop(key, None)
+    if signals is None:
+        signals = ChunkSignals(exogenous(sc, k0, n))
+    _SHARED[key] = signals  # most recent last
+    while len(_SHARED) > SHARED_CHUNKS:
+        _SHARED.popitem(last=False)
+    return signals
 
 
 def decimated(k0: int, n: int, every: int) -> slice:
@@ -232,13 +279,14 @@ class Kernel:
 
     def advance(self, k0: int, n: int) -> Chunk:
         """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk."""
-        ahead = self._ahead(k0, n, exogenous(self.sc, k0, n))
+        ahead = self._ahead(k0, n, chunk_signals(self.sc, k0, n))
         trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
-        status, done, secs = self._step(self.p, ahead.exo, ahead.noise, self.state, self.gamma, trace, 1)
+        exo = ahead.signals.exo
+        status, done, secs = self._step(self.p, exo, ahead.noise, self.state, self.gamma, trace, 1)
         self.seconds += secs
         return self._chunk(ahead, status, done, trace)
 
-    def _ahead(self, k0: int, n: int, exo: np.ndarray) -> _Ahead:
+    def _ahead(self, k0: int, n: int, signals: ChunkSignals) -> _Ahead:
         """The true plant put into the record, and the inputs drawn, for samples k0 .. k0 + n - 1."""
         true_phys = self.true_parameters(k0)
         self.p[TRUE_PARAMETER_ENTRIES] = tuple(true_phys[k] for k in PARAMETERS)  # fields of a record
@@ -247,7 +295,7 @@ class Kernel:
         # for the next chunks, to park the orbit).
         dt = 1.0 / self.sc.simulation.sample_rate
         turning = carousel_rates(self.p, (k0 + np.arange(n)) * dt)
-        return _Ahead(k0, true_phys, exo, noise, turning, float(self.state[L.S_NRESET]))
+        return _Ahead(k0, true_phys, signals, noise, turning, float(self.state[L.S_NRESET]))
 
     def _chunk(self, ahead: _Ahead, status: int, done: int, trace: np.ndarray) -> Chunk:
         """The chunk of what the kernel did with ``ahead`` (``trace``: samples x signals)."""
@@ -255,7 +303,7 @@ class Kernel:
         # The kernel keeps only the last reset of the chunk.
         resets = self.state[L.S_NRESET] > ahead.resets_before
         reset_at = float(self.state[L.S_TRESET]) if resets else None
-        omega, truth, self.truth_angle = sampled_truth(ahead.exo, done, sub, dt, self.truth_angle)
+        omega, truth, self.truth_angle = ahead.signals.truth(done, sub, dt, self.truth_angle)
         return Chunk(
             ahead.k0,
             trace[:done].T,
@@ -274,7 +322,7 @@ class _Ahead:
 
     k0: int
     true_phys: dict[str, float]
-    exo: np.ndarray
+    signals: ChunkSignals
     noise: np.ndarray
     turning: np.ndarray
     resets_before: float
@@ -284,20 +332,21 @@ def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
     """Step samples k0 .. k0 + n - 1 of several runs of one structure in one kernel call
     (``_core.simulate_batch``), each as ``Kernel.advance`` would alone, bit for bit.
 
-    Runs of the same rate profile and excitation share one ``exo`` array (a Monte Carlo over
-    seeds computes it once). One run, or an EKF run, is advanced on its own.
+    Runs of the same rate profile and excitation share one ``exo`` array (``chunk_signals``).
+    One run, or an EKF run, is advanced on its own.
     """
     if len(kernels) == 1 or not all(k.lockstep for k in kernels):
         return [k.advance(k0, n) for k in kernels]
-    shared: dict[str, np.ndarray] = {}
-    ahead = [k._ahead(k0, n, _shared_exogenous(shared, k.sc, k0, n)) for k in kernels]
+    ahead = [k._ahead(k0, n, chunk_signals(k.sc, k0, n)) for k in kernels]
     count = len(kernels)
     p = np.empty(count, dtype=L.PARAMS_DTYPE)
     for b, k in enumerate(kernels):
         p[b] = k.p
-    exo = np.broadcast_to(ahead[0].exo, (count, *ahead[0].exo.shape)) if len(shared) == 1 else None
-    if exo is None:
-        exo = np.stack([a.exo for a in ahead])
+    first = ahead[0].signals.exo
+    if all(a.signals.exo is first for a in ahead):
+        exo = np.broadcast_to(first, (count, *first.shape))
+    else:
+        exo = np.stack([a.signals.exo for a in ahead])
     noise = np.stack([a.noise for a in ahead])
     state = np.stack([k.state for k in kernels])
     gamma = np.stack([k.gamma for k in kernels])
@@ -310,15 +359,6 @@ def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
         k.seconds += secs / count
         chunks.append(k._chunk(ahead[b], int(status[b]), int(done[b]), trace[b]))
     return chunks
-
-
-def _shared_exogenous(shared: dict[str, np.ndarray], sc: Scenario, k0: int, n: int) -> np.ndarray:
-    """``exogenous(sc, k0, n)``, computed once for every scenario of the same signals."""
-    sim = sc.simulation
-    key = repr((sc.rate, sc.excitation, sim.sample_rate, sim.substeps, sim.duration))
-    if key not in shared:
-        shared[key] = exogenous(sc, k0, n)
-    return shared[key]
 
 
 class RunContext:

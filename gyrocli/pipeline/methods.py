@@ -25,7 +25,7 @@ from ..analysis.metrics import WindowStats, finite_or_none
 from ..kernel import _methods
 from ..kernel import methods_inputs as M
 from ..scenario import PARAMETERS, Scenario
-from .chunks import Chunk, Consumer, Kernel, Part, RunContext, RunEnd, drive, sampled_truth
+from .chunks import Chunk, Consumer, Kernel, Part, RunContext, RunEnd, chunk_signals, drive
 from .consumers import AllanErrors, AngleErrors, AngleReadout, ZeroPhaseReference, _relative
 from .method_calibration import calibrate
 from .signals import draw_noise, exogenous, noise_stream
@@ -158,11 +158,12 @@ class MethodKernel(Kernel):
         true_phys = self.true_parameters(k0)
         plant = M.plant_record(sc, true_phys)
         params = M.method_params(sc, self.known, self.loops_on)
-        exo = exogenous(sc, k0, n)
+        signals = chunk_signals(sc, k0, n)
         trace = np.empty((n, M.NT), order="F")  # so that trace.T has each signal contiguous
-        status, done, secs = _methods.simulate(plant, params, exo, self.noise.draw(n), self.state, trace)
+        noise = self.noise.draw(n)
+        status, done, secs = _methods.simulate(plant, params, signals.exo, noise, self.state, trace)
         self.seconds += secs
-        omega_true, truth, self.truth_angle = sampled_truth(exo, done, sub, dt, self.truth_angle)
+        omega_true, truth, self.truth_angle = signals.truth(done, sub, dt, self.truth_angle)
         return MethodChunk(
             k0,
             trace[:done].T,
