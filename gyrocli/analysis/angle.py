@@ -14,9 +14,28 @@ from scipy import signal
 
 
 def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
-    """Inclination of the ellipse through (x, y, vx, vy) at frequency w0, eq. 11 (rad, wrapped)."""
+    """Inclination of the ellipse through (x, y, vx, vy) at frequency w0, eq. 11 (rad, wrapped).
+
+    ``0.5 atan2(2 (w0^2 x y + vx vy), w0^2 (x^2 - y^2) + (vx^2 - vy^2))``, each operation in
+    that order (the same bits as the expression written out), in three buffers rather than a
+    temporary per operation: at 200 kHz these are the readout's largest arrays.
+    """
+    scalar = np.ndim(x) == 0  # one state (the start-up fit's)
+    x, y, vx, vy = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (x, y, vx, vy))
     w2 = w0 * w0
-    return 0.5 * np.arctan2(2.0 * (w2 * x * y + vx * vy), w2 * (x * x - y * y) + (vx * vx - vy * vy))
+    den, scratch, tmp = np.multiply(x, x), np.multiply(y, y), np.empty(x.shape)
+    den -= scratch
+    den *= w2
+    np.multiply(vx, vx, out=scratch)
+    scratch -= np.multiply(vy, vy, out=tmp)
+    den += scratch
+    num = np.multiply(x, w2, out=scratch)
+    num *= y
+    num += np.multiply(vx, vy, out=tmp)
+    num *= 2.0
+    phi = np.arctan2(num, den, out=num)
+    phi *= 0.5
+    return phi[0] if scalar else phi
 
 
 class Unwrapper:

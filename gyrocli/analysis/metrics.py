@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -73,13 +74,13 @@ class WindowStats:
         mean_b = float(x.mean())
         d = x - mean_b
         # Pairwise summation, not BLAS dot: the result must not depend on the thread count.
-        m2_b = float((d * d).sum())
+        m2_b = float(np.multiply(d, d, out=d).sum())
         n = self.n + n_b
         delta = mean_b - self.mean
         self.mean += delta * n_b / n
         self.m2 += m2_b + delta * delta * self.n * n_b / n
         self.n = n
-        self.sumsq += float((x * x).sum())
+        self.sumsq += float(np.multiply(x, x, out=d).sum())
         self.min = min(self.min, float(x.min()))
         self.max = max(self.max, float(x.max()))
 
@@ -104,6 +105,19 @@ class WindowStats:
         if not self.n or self.first is None:
             return math.nan
         return max(abs(self.max - self.first), abs(self.min - self.first))
+
+
+def add_computed(stats: list[WindowStats], k0: int, n: int, values: Callable[[slice], np.ndarray]) -> None:
+    """Add samples k0 .. k0 + n - 1 to several statistics, computing only the samples that
+    fall in one of their windows (``values(s)``: the chunk's samples ``s``, a slice of
+    range(n)): a window of half a run costs half the arithmetic, none outside it."""
+    parts = [s for s in (w.slice(k0, n) for w in stats) if s.start < s.stop]
+    if not parts:
+        return
+    span = slice(min(s.start for s in parts), max(s.stop for s in parts))
+    v = values(span)
+    for w in stats:
+        w.add(k0 + span.start, v)
 
 
 def finite_or_none(value: float) -> float | None:

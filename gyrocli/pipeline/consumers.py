@@ -17,6 +17,7 @@ The trace writer is in ``traces``, the start-up fit's hand-over in ``startup_fit
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 
@@ -37,7 +38,7 @@ from ..analysis.angle import (
 )
 from ..analysis.attribution import TERMS as ATTRIBUTION_TERMS
 from ..analysis.attribution import Attribution
-from ..analysis.metrics import PARAM_NAMES, STATE_NAMES, WindowStats, finite_or_none
+from ..analysis.metrics import PARAM_NAMES, STATE_NAMES, WindowStats, add_computed, finite_or_none
 from ..kernel import layout as L
 from ..scenario import ScenarioError
 from .chunks import Chunk, Part, Readout, RunContext, RunEnd, decimated, running_integral
@@ -91,7 +92,8 @@ class AngleReadout:
         phi = self.unwrap(orbit_angle(*states, self.w0 if chunk.carrier is None else chunk.carrier))
         if chunk.commanded is not None:
             phi = phi + chunk.commanded
-        measured = -self.lpf(phi)
+        measured = self.lpf(phi)
+        np.negative(measured, out=measured)  # in place: -LPF(phi)
         rate_angle = None  # a kernel without a rate estimate (the direct-angle methods) has no rate gyro
         if chunk.omega_estimate is not None:
             rate_angle, self.rate_angle = running_integral(self.rate_angle, chunk.omega_estimate * self.dt)
@@ -123,15 +125,16 @@ class AngleErrors:
             self.scored += [self.before, self.after]
 
     def add(self, chunk: Chunk) -> None:
-        r = chunk.readout
-        if chunk.n > r.first:  # a run may stop (diverge) before the first lag has passed
-            lagged = np.degrees(r.measured[r.first :] - r.earlier)
-            for stats in self.scored:
-                stats.add(chunk.k0 + r.first - r.delay, lagged)
-        self.uncompensated.add(chunk.k0, np.degrees(r.measured - chunk.truth))
+        # Each error is computed only over the samples its windows hold.
+        r, k0, n = chunk.readout, chunk.k0, chunk.n
+        if n > r.first:  # a run may stop (diverge) before the first lag has passed
+            lagged = r.measured[r.first :]
+            start = k0 + r.first - r.delay
+            add_computed(self.scored, start, n - r.first, lambda s: _deg(lagged[s], r.earlier[s]))
+        add_computed([self.uncompensated], k0, n, lambda s: _deg(r.measured[s], chunk.truth[s]))
         if r.rate_angle is not None:
             self.rate_read = True
-            self.rate_gyro.add(chunk.k0, np.degrees(r.rate_angle - chunk.truth))
+            add_computed([self.rate_gyro], k0, n, lambda s: _deg(r.rate_angle[s], chunk.truth[s]))
 
     @property
     def unwrapped_mean_deg(self) -> float:
@@ -189,9 +192,13 @@ class ZeroPhaseReference:
     def finish(self, end: RunEnd) -> Part:
         std = math.nan
         if self.keep and self.phi and end.ok:
-            full = np.concatenate(self.phi)
-            truth = np.degrees(np.concatenate(self.truth))
-            self.stats.add(0, np.degrees(-zero_phase(self.readout.sos, full)) - truth)
+            # The whole run is filtered both ways; only the window is scored.
+            full = zero_phase(self.readout.sos, np.concatenate(self.phi))
+            w = self.stats.slice(0, full.size)
+            truth = np.concatenate(self.truth)[w]
+            measured = np.degrees(np.negative(full[w]))
+            measured -= np.degrees(truth)
+            self.stats.add(w.start, measured)
             std = self.stats.std
         return Part({"angle_error_std_zero_phase_deg": finite_or_none(std)})
 
@@ -199,6 +206,18 @@ class ZeroPhaseReference:
 def _relative(estimate: np.ndarray, true: float) -> np.ndarray:
     """Relative error; a parameter that is truly 0 (kxy = 0, say) gets its absolute error."""
     return estimate / true - 1.0 if true != 0 else estimate
+
+
+def _parameter_error(theta: np.ndarray | None, m_hat: np.ndarray, true: float, s: slice) -> np.ndarray:
+    """The relative error at samples ``s`` of a parameter's estimate ``theta m_hat`` (the
+    mass's: ``m_hat``), ``theta`` its column of theta = parameter / m."""
+    return _relative(m_hat[s] if theta is None else theta[s] * m_hat[s], true)
+
+
+def _deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.degrees(a - b)``, in one buffer."""
+    d = np.subtract(a, b)
+    return np.degrees(d, out=d)
 
 
 class EstimateErrors:
@@ -219,28 +238,28 @@ class EstimateErrors:
         k0, n, true = chunk.k0, chunk.n, chunk.true_parameters
         w = self.omega.slice(k0, n)
         self.omega.add(k0 + w.start, np.degrees(chunk.omega_estimate[w] - chunk.omega_true[w]))
-        # Parameter errors: every parameter inside the window, the converging ones everywhere.
+        # Parameter errors: every parameter inside the window, the converging ones everywhere
+        # (the convergence check reads them at every sample).
         m_hat = chunk.mass_estimate
-        estimate = {"m": m_hat}
-        estimate.update({k: chunk.signal(THETA_COLUMN[k]) * m_hat for k in self.converging if k != "m"})
-        rel = {k: _relative(v, true[k]) for k, v in estimate.items()}
         for k in PARAM_NAMES:
-            if k in rel:
-                self.params[k].add(k0, rel[k])
+            theta = chunk.signal(THETA_COLUMN[k]) if k != "m" else None
+            error = functools.partial(_parameter_error, theta, m_hat, true[k])
+            if k in self.converging:
+                rel = error(slice(None))
+                self.params[k].add(k0, rel)
+                self._check_tolerance(k0, rel)
             else:  # only the window is needed: compute only that part
-                w = self.params[k].slice(k0, n)
-                self.params[k].add(
-                    k0 + w.start, _relative(chunk.signal(THETA_COLUMN[k])[w] * m_hat[w], true[k])
-                )
-        bad = np.zeros(n, dtype=bool)
-        for k in self.converging:
-            bad |= ~(np.abs(rel[k]) <= self.tol)
-        last = np.flatnonzero(bad)
-        if last.size:
-            self.last_unconverged = k0 + int(last[-1])
+                add_computed([self.params[k]], k0, n, error)
         w = self.states[0].slice(k0, n)
         for stats, est, true_state in zip(self.states, chunk.estimate, chunk.plant):
             stats.add(k0 + w.start, (est[w] - true_state[w]) * 1e6)
+
+    def _check_tolerance(self, k0: int, rel: np.ndarray) -> None:
+        """Move ``last_unconverged`` to the chunk's last sample out of tolerance (NaN is out)."""
+        within = np.abs(rel) <= self.tol
+        if not within.all():
+            last = within.size - 1 - int(np.argmin(within[::-1]))
+            self.last_unconverged = max(self.last_unconverged, k0 + last)
 
     def finish(self, end: RunEnd) -> Part:
         converged = end.ok and self.last_unconverged < end.steps - 1
