@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import copy
+import functools
+import json
 import re
 from pathlib import Path
 from typing import Any
@@ -145,5 +147,16 @@ def resolve_scenario(raw: dict, base_dir: Path, source: str) -> Scenario:
 
 
 def scenario_yaml(scenario: Scenario) -> str:
-    """The resolved scenario as YAML text (what is stored in every output file)."""
-    return yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
+    """The resolved scenario as YAML text (what is stored in every output file).
+
+    The text of ``yaml.safe_dump`` of the whole mapping, written block by block: PyYAML's
+    emitter costs ~10 ms a scenario, and the runs of a sweep share all blocks but a few (the
+    seed, the swept keys), so each block's text is kept (``_block_yaml``).
+    """
+    return "".join(_block_yaml(json.dumps({k: v})) for k, v in scenario.model_dump(mode="json").items())
+
+
+@functools.lru_cache(maxsize=512)
+def _block_yaml(block_json: str) -> str:
+    """One top-level block as YAML (from its JSON: the cache's key)."""
+    return yaml.safe_dump(json.loads(block_json), sort_keys=False)
