@@ -230,6 +230,33 @@ class RunEnd:
         return self.status == L.STATUS_OK
 
 
+class TraceBuffer:
+    """Where the kernel writes its chunks' traces: one array, reused chunk after chunk.
+
+    A chunk's trace is 16 MB a run at 100 k samples; written into fresh memory every chunk
+    (eight runs of a batch: 128 MB, beyond what malloc recycles), the kernel pays the page
+    faults of the new pages on top of its work. The chunk loop hands each chunk to its
+    consumers before the next is written, and a consumer copies what it keeps
+    (``Consumer.add``), so one buffer serves the whole run. Without a buffer
+    (``Kernel.advance(k0, n)`` called directly) every chunk gets a new array.
+    """
+
+    def __init__(self) -> None:
+        self.array = np.empty((0, 0, 0))
+
+    def take(self, count: int, n: int, columns: int) -> np.ndarray:
+        """A (count, n, columns) array whose [b].T has each signal contiguous."""
+        have = self.array.shape
+        if have[0] < count or have[1] != columns or have[2] < n:
+            self.array = np.empty((max(count, have[0]), columns, max(n, have[2])))
+        return self.array[:count, :, :n].transpose(0, 2, 1)
+
+
+def new_trace(buffer: TraceBuffer | None, count: int, n: int, columns: int) -> np.ndarray:
+    """The (count, n, columns) array a kernel call writes its trace into: from ``buffer``, or new."""
+    return (buffer or TraceBuffer()).take(count, n, columns)
+
+
 class Kernel:
     """The kernel's inputs and carried state for one run, stepped a chunk at a time.
 
@@ -277,10 +304,11 @@ class Kernel:
         the sample period and the sub-steps."""
         return tuple(self.p[name].item() for name in STRUCTURE_FIELDS)
 
-    def advance(self, k0: int, n: int) -> Chunk:
-        """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk."""
+    def advance(self, k0: int, n: int, buffer: TraceBuffer | None = None) -> Chunk:
+        """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk
+        (its trace in ``buffer``, overwritten by the next call, if one is given)."""
         ahead = self._ahead(k0, n, chunk_signals(self.sc, k0, n))
-        trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
+        trace = new_trace(buffer, 1, n, L.NT)[0]  # trace.T has each signal contiguous
         exo = ahead.signals.exo
         status, done, secs = self._step(self.p, exo, ahead.noise, self.state, self.gamma, trace, 1)
         self.seconds += secs
@@ -328,15 +356,18 @@ class _Ahead:
     resets_before: float
 
 
-def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
+def advance_together(
+    kernels: Sequence[Kernel], k0: int, n: int, buffer: TraceBuffer | None = None
+) -> list[Chunk]:
     """Step samples k0 .. k0 + n - 1 of several runs of one structure in one kernel call
-    (``_core.simulate_batch``), each as ``Kernel.advance`` would alone, bit for bit.
+    (``_core.simulate_batch``), each as ``Kernel.advance`` would alone, bit for bit (their
+    traces in ``buffer``, if one is given).
 
     Runs of the same rate profile and excitation share one ``exo`` array (``chunk_signals``).
     One run, or an EKF run, is advanced on its own.
     """
     if len(kernels) == 1 or not all(k.lockstep for k in kernels):
-        return [k.advance(k0, n) for k in kernels]
+        return [k.advance(k0, n, buffer if len(kernels) == 1 else None) for k in kernels]
     ahead = [k._ahead(k0, n, chunk_signals(k.sc, k0, n)) for k in kernels]
     count = len(kernels)
     p = np.empty(count, dtype=L.PARAMS_DTYPE)
@@ -350,7 +381,7 @@ def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
     noise = np.stack([a.noise for a in ahead])
     state = np.stack([k.state for k in kernels])
     gamma = np.stack([k.gamma for k in kernels])
-    trace = np.empty((count, L.NT, n)).transpose(0, 2, 1)  # each run's trace.T has rows contiguous
+    trace = new_trace(buffer, count, n, L.NT)
     status, done, secs = _core.simulate_batch(p, exo, noise, state, gamma, trace, 1)
     chunks = []
     for b, k in enumerate(kernels):
@@ -417,7 +448,8 @@ class Consumer(Protocol):
         """Called once before the first chunk; may check the scenario (ScenarioError)."""
 
     def add(self, chunk: Chunk) -> None:
-        """Called with every chunk, in order."""
+        """Called with every chunk, in order. The chunk's trace is overwritten by the next
+        chunk's (``TraceBuffer``): a consumer copies what it keeps."""
 
     def finish(self, end: RunEnd) -> Part:
         """Called once after the last chunk; returns this consumer's part of the result."""
@@ -460,11 +492,11 @@ def drive_together(
     ends = sorted(first.breaks | {n_total})
     steps, status = [0] * len(contexts), [L.STATUS_OK] * len(contexts)
     going = list(range(len(contexts)))
-    k0 = 0
+    buffer, k0 = TraceBuffer(), 0
     while k0 < n_total and going:
         # A chunk ends at the next parameter change, so events hit their exact sample.
         n = min(sim.chunk_steps, n_total - k0, next(c for c in ends if c > k0) - k0)
-        chunks = advance_together([contexts[i].kernel for i in going], k0, n)
+        chunks = advance_together([contexts[i].kernel for i in going], k0, n, buffer)
         for i, chunk in zip(going, chunks):
             for consumer in consumers[i]:
                 consumer.add(chunk)
