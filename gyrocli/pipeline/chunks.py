@@ -11,6 +11,7 @@ reports is the union of their parts; adding a metric is adding a consumer.
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -64,12 +65,13 @@ def running_integral(carry: float, increments: np.ndarray) -> tuple[np.ndarray, 
     return out, float(out[-1] + increments[-1])
 
 
-def carousel_rates(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The virtual carousel's rate (rad/s) at the sample starts ``t``, as the kernel has it:
-    constant, then a cosine fade to 0 at its end (docs/kernel.md)."""
+def carousel_rates(p: np.ndarray, k0: int, n: int, dt: float) -> np.ndarray:
+    """The virtual carousel's rate (rad/s) at the starts of samples k0 .. k0 + n - 1, as the
+    kernel has it: constant, then a cosine fade to 0 at its end (docs/kernel.md)."""
     rate, end, fade = p[L.P_CAROUSEL], p[L.P_CAROUSEL_END], p[L.P_CAROUSEL_FADE]
     if rate == 0.0:
-        return np.zeros(t.size)
+        return np.zeros(n)
+    t = (k0 + np.arange(n)) * dt
     left = np.clip(end - t, 0.0, None)
     fading = rate * 0.5 * (1.0 - np.cos(np.pi * left / max(fade, 1e-300)))
     return np.where(t >= end, 0.0, np.where(left >= fade, rate, fading))
@@ -230,31 +232,39 @@ class RunEnd:
         return self.status == L.STATUS_OK
 
 
-class TraceBuffer:
-    """Where the kernel writes its chunks' traces: one array, reused chunk after chunk.
+class ChunkBuffers:
+    """Where the kernel calls of a run (or of a batch) find their noise and write their trace:
+    arrays reused chunk after chunk.
 
-    A chunk's trace is 16 MB a run at 100 k samples; written into fresh memory every chunk
-    (eight runs of a batch: 128 MB, beyond what malloc recycles), the kernel pays the page
-    faults of the new pages on top of its work. The chunk loop hands each chunk to its
-    consumers before the next is written, and a consumer copies what it keeps
-    (``Consumer.add``), so one buffer serves the whole run. Without a buffer
-    (``Kernel.advance(k0, n)`` called directly) every chunk gets a new array.
+    A chunk's trace is 16 MB a run at 100 k samples, its noise 1.6 MB; written into fresh
+    memory every chunk (eight runs of a batch: 140 MB, beyond what malloc recycles), they
+    cost the page faults of the new pages on top of the work. The chunk loop hands each chunk
+    to its consumers before the next is drawn and stepped, and a consumer copies what it
+    keeps (``Consumer.add``), so one set of buffers serves the whole run. Without them
+    (``Kernel.advance(k0, n)`` called directly) every chunk gets new arrays.
     """
 
     def __init__(self) -> None:
-        self.array = np.empty((0, 0, 0))
+        self._arrays: dict[str, np.ndarray] = {}
 
-    def take(self, count: int, n: int, columns: int) -> np.ndarray:
-        """A (count, n, columns) array whose [b].T has each signal contiguous."""
-        have = self.array.shape
-        if have[0] < count or have[1] != columns or have[2] < n:
-            self.array = np.empty((max(count, have[0]), columns, max(n, have[2])))
-        return self.array[:count, :, :n].transpose(0, 2, 1)
+    def take(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A C-ordered array of ``shape``: the same memory every call for ``name``."""
+        size = math.prod(shape)
+        flat = self._arrays.get(name)
+        if flat is None or flat.size < size:
+            flat = self._arrays[name] = np.empty(size)
+        return flat[:size].reshape(shape)
 
 
-def new_trace(buffer: TraceBuffer | None, count: int, n: int, columns: int) -> np.ndarray:
-    """The (count, n, columns) array a kernel call writes its trace into: from ``buffer``, or new."""
-    return (buffer or TraceBuffer()).take(count, n, columns)
+def new_trace(buffers: ChunkBuffers | None, count: int, n: int, columns: int) -> np.ndarray:
+    """The (count, n, columns) array a kernel call writes its trace into, each run's [b].T
+    with its signals' rows contiguous: from ``buffers``, or new."""
+    return (buffers or ChunkBuffers()).take("trace", (count, columns, n)).transpose(0, 2, 1)
+
+
+def new_noise(buffers: ChunkBuffers | None, count: int, n: int) -> np.ndarray:
+    """The (count, n, 2) array the runs' measurement noise is drawn into: from ``buffers``, or new."""
+    return (buffers or ChunkBuffers()).take("noise", (count, n, 2))
 
 
 class Kernel:
@@ -304,25 +314,25 @@ class Kernel:
         the sample period and the sub-steps."""
         return tuple(self.p[name].item() for name in STRUCTURE_FIELDS)
 
-    def advance(self, k0: int, n: int, buffer: TraceBuffer | None = None) -> Chunk:
+    def advance(self, k0: int, n: int, buffers: ChunkBuffers | None = None) -> Chunk:
         """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk
-        (its trace in ``buffer``, overwritten by the next call, if one is given)."""
-        ahead = self._ahead(k0, n, chunk_signals(self.sc, k0, n))
-        trace = new_trace(buffer, 1, n, L.NT)[0]  # trace.T has each signal contiguous
+        (its noise and trace in ``buffers``, overwritten by the next call, if given)."""
+        ahead = self._ahead(k0, n, chunk_signals(self.sc, k0, n), new_noise(buffers, 1, n)[0])
+        trace = new_trace(buffers, 1, n, L.NT)[0]  # trace.T has each signal contiguous
         exo = ahead.signals.exo
         status, done, secs = self._step(self.p, exo, ahead.noise, self.state, self.gamma, trace, 1)
         self.seconds += secs
         return self._chunk(ahead, status, done, trace)
 
-    def _ahead(self, k0: int, n: int, signals: ChunkSignals) -> _Ahead:
-        """The true plant put into the record, and the inputs drawn, for samples k0 .. k0 + n - 1."""
+    def _ahead(self, k0: int, n: int, signals: ChunkSignals, noise: np.ndarray) -> _Ahead:
+        """The true plant put into the record, and the inputs drawn (the noise into ``noise``,
+        (n, 2)), for samples k0 .. k0 + n - 1."""
         true_phys = self.true_parameters(k0)
         self.p[TRUE_PARAMETER_ENTRIES] = tuple(true_phys[k] for k in PARAMETERS)  # fields of a record
-        noise = draw_noise(self.rng, self.sc.noise.per_sample(self.sc.simulation.sample_rate), n)
+        draw_noise(self.rng, self.sc.noise.per_sample(self.sc.simulation.sample_rate), n, out=noise)
         # The carousel's rate as the kernel will apply it (the start-up fit may re-program it
         # for the next chunks, to park the orbit).
-        dt = 1.0 / self.sc.simulation.sample_rate
-        turning = carousel_rates(self.p, (k0 + np.arange(n)) * dt)
+        turning = carousel_rates(self.p, k0, n, 1.0 / self.sc.simulation.sample_rate)
         return _Ahead(k0, true_phys, signals, noise, turning, float(self.state[L.S_NRESET]))
 
     def _chunk(self, ahead: _Ahead, status: int, done: int, trace: np.ndarray) -> Chunk:
@@ -357,19 +367,20 @@ class _Ahead:
 
 
 def advance_together(
-    kernels: Sequence[Kernel], k0: int, n: int, buffer: TraceBuffer | None = None
+    kernels: Sequence[Kernel], k0: int, n: int, buffers: ChunkBuffers | None = None
 ) -> list[Chunk]:
     """Step samples k0 .. k0 + n - 1 of several runs of one structure in one kernel call
     (``_core.simulate_batch``), each as ``Kernel.advance`` would alone, bit for bit (their
-    traces in ``buffer``, if one is given).
+    noise and traces in ``buffers``, if given).
 
     Runs of the same rate profile and excitation share one ``exo`` array (``chunk_signals``).
     One run, or an EKF run, is advanced on its own.
     """
     if len(kernels) == 1 or not all(k.lockstep for k in kernels):
-        return [k.advance(k0, n, buffer if len(kernels) == 1 else None) for k in kernels]
-    ahead = [k._ahead(k0, n, chunk_signals(k.sc, k0, n)) for k in kernels]
+        return [k.advance(k0, n, buffers if len(kernels) == 1 else None) for k in kernels]
     count = len(kernels)
+    noise = new_noise(buffers, count, n)
+    ahead = [k._ahead(k0, n, chunk_signals(k.sc, k0, n), noise[b]) for b, k in enumerate(kernels)]
     p = np.empty(count, dtype=L.PARAMS_DTYPE)
     for b, k in enumerate(kernels):
         p[b] = k.p
@@ -378,10 +389,9 @@ def advance_together(
         exo = np.broadcast_to(first, (count, *first.shape))
     else:
         exo = np.stack([a.signals.exo for a in ahead])
-    noise = np.stack([a.noise for a in ahead])
     state = np.stack([k.state for k in kernels])
     gamma = np.stack([k.gamma for k in kernels])
-    trace = new_trace(buffer, count, n, L.NT)
+    trace = new_trace(buffers, count, n, L.NT)
     status, done, secs = _core.simulate_batch(p, exo, noise, state, gamma, trace, 1)
     chunks = []
     for b, k in enumerate(kernels):
@@ -449,7 +459,7 @@ class Consumer(Protocol):
 
     def add(self, chunk: Chunk) -> None:
         """Called with every chunk, in order. The chunk's trace is overwritten by the next
-        chunk's (``TraceBuffer``): a consumer copies what it keeps."""
+        chunk's (``ChunkBuffers``): a consumer copies what it keeps."""
 
     def finish(self, end: RunEnd) -> Part:
         """Called once after the last chunk; returns this consumer's part of the result."""
@@ -492,11 +502,11 @@ def drive_together(
     ends = sorted(first.breaks | {n_total})
     steps, status = [0] * len(contexts), [L.STATUS_OK] * len(contexts)
     going = list(range(len(contexts)))
-    buffer, k0 = TraceBuffer(), 0
+    buffers, k0 = ChunkBuffers(), 0
     while k0 < n_total and going:
         # A chunk ends at the next parameter change, so events hit their exact sample.
         n = min(sim.chunk_steps, n_total - k0, next(c for c in ends if c > k0) - k0)
-        chunks = advance_together([contexts[i].kernel for i in going], k0, n, buffer)
+        chunks = advance_together([contexts[i].kernel for i in going], k0, n, buffers)
         for i, chunk in zip(going, chunks):
             for consumer in consumers[i]:
                 consumer.add(chunk)

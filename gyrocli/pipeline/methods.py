@@ -27,12 +27,12 @@ from ..kernel import methods_inputs as M
 from ..scenario import PARAMETERS, Scenario
 from .chunks import (
     Chunk,
+    ChunkBuffers,
     Consumer,
     Kernel,
     Part,
     RunContext,
     RunEnd,
-    TraceBuffer,
     chunk_signals,
     drive,
     new_trace,
@@ -163,14 +163,14 @@ class MethodKernel(Kernel):
         self.known, self.loops_on, self.carrier = known, True, known.carrier
         M.start_trim(self.state, known)
 
-    def advance(self, k0: int, n: int, buffer: TraceBuffer | None = None) -> MethodChunk:
+    def advance(self, k0: int, n: int, buffers: ChunkBuffers | None = None) -> MethodChunk:
         sc, sub = self.sc, self.sc.simulation.substeps
         dt = 1.0 / sc.simulation.sample_rate
         true_phys = self.true_parameters(k0)
         plant = M.plant_record(sc, true_phys)
         params = M.method_params(sc, self.known, self.loops_on)
         signals = chunk_signals(sc, k0, n)
-        trace = new_trace(buffer, 1, n, M.NT)[0]  # trace.T has each signal contiguous
+        trace = new_trace(buffers, 1, n, M.NT)[0]  # trace.T has each signal contiguous
         noise = self.noise.draw(n)
         status, done, secs = _methods.simulate(plant, params, signals.exo, noise, self.state, trace)
         self.seconds += secs

@@ -97,8 +97,9 @@ def noise_stream(seed: int | np.random.SeedSequence) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
-def draw_noise(rng: np.random.Generator, sigma: float, n: int) -> np.ndarray:
-    """Measurement noise of n samples, two axes, held per sample by the kernel."""
-    noise = rng.standard_normal((n, 2))
+def draw_noise(rng: np.random.Generator, sigma: float, n: int, out: np.ndarray | None = None) -> np.ndarray:
+    """Measurement noise of n samples, two axes, held per sample by the kernel (drawn into
+    ``out``, a C-ordered (n, 2) array, if given: the same numbers)."""
+    noise = rng.standard_normal((n, 2)) if out is None else rng.standard_normal(out=out)
     noise *= sigma
     return noise
