@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from collections.abc import Set as AbstractSet
 
 import numpy as np
 
@@ -36,16 +37,31 @@ METRIC_ORDER = (
 )
 
 
+# What a WindowStats accumulates beyond the count and the mean (``WindowStats.keep``).
+SPREAD, POWER, EXTREMES = "spread", "power", "extremes"
+EVERYTHING = frozenset((SPREAD, POWER, EXTREMES))
+
+
 class WindowStats:
-    """Count, mean, variance, min and max of the samples whose time falls in [t0, t1].
+    """Count, mean, variance, sum of squares, min and max of the samples whose time falls in
+    [t0, t1].
 
     Sample k is at time k/fs, so a window is a range of sample indices and a chunk is
     selected by slicing. Chunks are merged with Chan's parallel update, so the result does
     not depend on how a run was cut into chunks (to round-off).
+
+    ``keep`` says what is accumulated beyond the count and the mean: ``"spread"`` (the
+    variance: ``std``), ``"power"`` (the sum of squares: ``rms``), ``"extremes"`` (min, max
+    and the first sample: ``max_abs_about_mean``, ``max_abs_about_first``). Each is a pass or
+    two over the window at the full sample rate, so a consumer keeps only what it reports;
+    asking for one not kept is an error.
     """
 
-    def __init__(self, t0: float, t1: float, fs: float) -> None:
+    def __init__(self, t0: float, t1: float, fs: float, keep: AbstractSet[str] = EVERYTHING) -> None:
         self.t0, self.t1 = t0, t1
+        self.keep = frozenset(keep)
+        if not self.keep <= EVERYTHING:
+            raise ValueError(f"keep: unknown {sorted(self.keep - EVERYTHING)}")
         # A relative guard so that a window edge on a sample instant includes that sample.
         self.i0 = math.ceil(t0 * fs * (1 - 1e-12))
         self.i1 = math.floor(t1 * fs * (1 + 1e-12))
@@ -72,17 +88,24 @@ class WindowStats:
             self.first = float(x[0])
         n_b = x.size
         mean_b = float(x.mean())
-        d = x - mean_b
-        # Pairwise summation, not BLAS dot: the result must not depend on the thread count.
-        m2_b = float(np.multiply(d, d, out=d).sum())
         n = self.n + n_b
         delta = mean_b - self.mean
         self.mean += delta * n_b / n
-        self.m2 += m2_b + delta * delta * self.n * n_b / n
+        if SPREAD in self.keep:
+            d = x - mean_b
+            # Pairwise summation, not BLAS dot: the result must not depend on the thread count.
+            m2_b = float(np.multiply(d, d, out=d).sum())
+            self.m2 += m2_b + delta * delta * self.n * n_b / n
         self.n = n
-        self.sumsq += float(np.multiply(x, x, out=d).sum())
-        self.min = min(self.min, float(x.min()))
-        self.max = max(self.max, float(x.max()))
+        if POWER in self.keep:
+            self.sumsq += float(np.square(x).sum())
+        if EXTREMES in self.keep:
+            self.min = min(self.min, float(x.min()))
+            self.max = max(self.max, float(x.max()))
+
+    def _kept(self, what: str) -> None:
+        if what not in self.keep:
+            raise ValueError(f"WindowStats: {what!r} was not kept (keep: {sorted(self.keep)})")
 
     def slice(self, k0: int, n: int) -> slice:
         """The part of a chunk of n samples starting at k0 that falls in the window."""
@@ -90,18 +113,22 @@ class WindowStats:
 
     @property
     def std(self) -> float:
+        self._kept(SPREAD)
         return math.sqrt(self.m2 / self.n) if self.n else math.nan
 
     @property
     def rms(self) -> float:
+        self._kept(POWER)
         return math.sqrt(self.sumsq / self.n) if self.n else math.nan
 
     @property
     def max_abs_about_mean(self) -> float:
+        self._kept(EXTREMES)
         return max(self.max - self.mean, self.mean - self.min) if self.n else math.nan
 
     @property
     def max_abs_about_first(self) -> float:
+        self._kept(EXTREMES)
         if not self.n or self.first is None:
             return math.nan
         return max(abs(self.max - self.first), abs(self.min - self.first))

@@ -14,12 +14,13 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from ..analysis.metrics import WindowStats
+from ..analysis.metrics import EVERYTHING, WindowStats
 from ..kernel import _core
 from ..kernel import layout as L
 from ..kernel.inputs import check_finite, kernel_inputs
@@ -418,10 +419,11 @@ class RunContext:
             )
         self.breaks = set(_parameter_changes(sc, self.n_total))
 
-    def window(self, key: str) -> WindowStats:
-        """Statistics over the metrics window ``metrics.<key>``, which must hold a sample of the run."""
+    def window(self, key: str, keep: AbstractSet[str] = EVERYTHING) -> WindowStats:
+        """Statistics over the metrics window ``metrics.<key>``, which must hold a sample of the
+        run, accumulating what ``keep`` says (``WindowStats``)."""
         t0, t1 = getattr(self.scenario.metrics, key)
-        stats = WindowStats(t0, t1, self.fs)
+        stats = WindowStats(t0, t1, self.fs, keep)
         if max(stats.i0, 0) > min(stats.i1, self.n_total - 1):
             raise ScenarioError(
                 f"metrics.{key}: [{t0:g}, {t1:g}] s holds no sample of the run "

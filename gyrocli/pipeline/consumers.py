@@ -38,7 +38,16 @@ from ..analysis.angle import (
 )
 from ..analysis.attribution import TERMS as ATTRIBUTION_TERMS
 from ..analysis.attribution import Attribution
-from ..analysis.metrics import PARAM_NAMES, STATE_NAMES, WindowStats, add_computed, finite_or_none
+from ..analysis.metrics import (
+    EXTREMES,
+    PARAM_NAMES,
+    POWER,
+    SPREAD,
+    STATE_NAMES,
+    WindowStats,
+    add_computed,
+    finite_or_none,
+)
 from ..kernel import layout as L
 from ..scenario import ScenarioError
 from .chunks import Chunk, Part, Readout, RunContext, RunEnd, decimated, running_integral
@@ -111,17 +120,17 @@ class AngleErrors:
 
     def start(self, context: RunContext) -> None:
         sc, fs = context.scenario, context.fs
-        self.lagged = context.window("angle_window")
-        self.uncompensated = context.window("angle_window")
-        self.rate_gyro = context.window("angle_window")
+        self.lagged = context.window("angle_window", {SPREAD, EXTREMES})
+        self.uncompensated = context.window("angle_window", {SPREAD})
+        self.rate_gyro = context.window("angle_window", {EXTREMES})
         self.rate_read = False  # the rate gyro is scored only for a kernel that estimates the rate
         self.event_time = min((ev.time_s for ev in sc.plant.events), default=None)
         self.scored = [self.lagged]  # every statistic of the lag-compensated error
         if self.event_time is not None:
             # Angle bias across the first parameter event: mean error before and after it.
             t_ev, t_end = self.event_time, sc.simulation.duration
-            self.before = WindowStats(max(0.0, t_ev - 0.1), t_ev, fs)
-            self.after = WindowStats(min(t_ev + 0.1, t_end), t_end, fs)
+            self.before = WindowStats(max(0.0, t_ev - 0.1), t_ev, fs, keep=set())  # means only
+            self.after = WindowStats(min(t_ev + 0.1, t_end), t_end, fs, keep=set())
             self.scored += [self.before, self.after]
 
     def add(self, chunk: Chunk) -> None:
@@ -171,7 +180,7 @@ class ZeroPhaseReference:
 
     def start(self, context: RunContext) -> None:
         self.keep = context.n_total <= ZERO_PHASE_MAX_SAMPLES
-        self.stats = context.window("angle_window")
+        self.stats = context.window("angle_window", {SPREAD})
         sos = self.readout.sos
         # scipy's sosfiltfilt pads the signal by this many samples at each end.
         padlen = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
@@ -228,9 +237,9 @@ class EstimateErrors:
     def start(self, context: RunContext) -> None:
         m = context.scenario.metrics
         self.dt = context.dt
-        self.omega = context.window("param_window")
-        self.params = {k: context.window("param_window") for k in PARAM_NAMES}
-        self.states = [context.window("state_window") for _ in STATE_NAMES]
+        self.omega = context.window("param_window", {SPREAD})
+        self.params = {k: context.window("param_window", {POWER}) for k in PARAM_NAMES}
+        self.states = [context.window("state_window", {SPREAD}) for _ in STATE_NAMES]
         self.converging, self.tol = set(m.convergence_params), m.convergence_tol
         self.last_unconverged = -1  # the last sample at which a parameter was out of tolerance
 

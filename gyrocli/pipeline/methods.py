@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..analysis.metrics import WindowStats, finite_or_none
+from ..analysis.metrics import POWER, WindowStats, finite_or_none
 from ..kernel import _methods
 from ..kernel import methods_inputs as M
 from ..scenario import PARAMETERS, Scenario
@@ -243,8 +243,8 @@ class LoopErrors:
 
     def start(self, context: RunContext) -> None:
         self.e0 = context.scenario.plant.orbit.semi_major**2
-        self.amplitude = context.window("angle_window")
-        self.quadrature = context.window("angle_window")
+        self.amplitude = context.window("angle_window", {POWER})
+        self.quadrature = context.window("angle_window", {POWER})
 
     def add(self, chunk: Chunk) -> None:
         self.amplitude.add(chunk.k0, chunk.signal("e2") / self.e0 - 1.0)
@@ -290,7 +290,7 @@ class HeldParameterErrors:
             return
         for name, value in self.held(chunk).items():
             if name not in self.params:
-                self.params[name] = self.context.window("param_window")
+                self.params[name] = self.context.window("param_window", {POWER})
             error = _relative(np.broadcast_to(value, (chunk.n,)).astype(float), chunk.true_parameters[name])
             self.params[name].add(chunk.k0, error)
 
