@@ -13,12 +13,14 @@
    from the step in ``gyrocli/kernel/_core.pyx`` (:func:`flops_per_sample`); the peak is the
    clock times the doubles per vector times two vector pipes times two for FMA (Zen 2/3,
    Skylake and later have two FMA pipes per core), from the CPU's flags.
-2. Per-run overhead beyond the kernel: first in this process by CPU time (the pipeline from
-   scenario to metrics for 8 seeds, one at a time and together, against the kernel's own CPU
-   time for a whole run, interleaved), then from the 1-worker sweep's records: each run is
-   :func:`gyrocli.batch.execute.execute` in a worker process (validate the scenario, simulate,
-   write the metrics-only HDF5 file); the overhead is its time minus the kernel's own
-   ``kernel_seconds``, relative to the kernel.
+2. Per-run overhead beyond the kernel, in ms per run beside the kernel's own: first in this
+   process by thread CPU time (:func:`pipeline_report`: what a sweep's task does for 16 seeds,
+   validation, kernel inputs, signals, noise, readout, window statistics, zero-phase reference,
+   the metrics-only file, each part timed in the same runs, one run at a time and in each
+   batch size, interleaved), then from the 1-worker sweeps' records (:func:`overhead`, one run
+   per task and the largest batch): each run is :func:`gyrocli.batch.execute.execute` (or its
+   share of ``execute_batch``) in a worker process; the overhead is its time minus the
+   kernel's own ``kernel_seconds``, relative to the kernel.
 3. Throughput of local processes, 1 and 2 workers, one run per task (today's path):
    ``run_sweep`` over ``--runs`` seeds. "steady" counts the runs after the first wave over the
    time they took (no pool start-up); "end to end" includes start-up. Scaling efficiency =
@@ -34,6 +36,7 @@ counts differences.
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import re
 import statistics
@@ -50,7 +53,7 @@ from gyrocli.kernel import _core
 from gyrocli.kernel import layout as L
 from gyrocli.kernel.inputs import kernel_inputs
 from gyrocli.pipeline.signals import draw_noise, exogenous, noise_stream
-from gyrocli.scenario import load_scenario
+from gyrocli.scenario import load_scenario, scenario_yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "configs" / "paper.yaml"
@@ -174,34 +177,115 @@ def kernel_report(batches: list[int], n: int, rounds: int) -> None:
     print(f"  (the default block is {_core.DEFAULT_BLOCK}; {load_note()})")
 
 
-def pipeline_report(runs: int, rounds: int) -> None:
-    """CPU time per run of the whole pipeline in this process (scenario to metrics, no file),
-    one run at a time (``simulate.run``) and ``runs`` together (``execute.run_together``),
-    against the kernel's own CPU time for a whole run, all three in each round (best of
-    ``rounds``): the overhead beyond the kernel, by one clock."""
-    from gyrocli.batch.execute import run_together
-    from gyrocli.pipeline.simulate import run
+# The parts of a run beyond the kernel, each timed by wrapping these callables (module path,
+# class if any, attribute): what ``execute`` does around the kernel for one task of a sweep.
+PARTS = {
+    "kernel": [("gyrocli.kernel._core", "simulate"), ("gyrocli.kernel._core", "simulate_batch")],
+    "validation": [("gyrocli.batch.execute", "build_scenario")],
+    "kernel inputs": [("gyrocli.pipeline.chunks:Kernel", "__init__")],
+    "signals at RK4 half-steps": [("gyrocli.pipeline.chunks", "exogenous")],
+    "true angle": [("gyrocli.pipeline.chunks:ChunkSignals", "truth")],
+    "noise": [("gyrocli.pipeline.chunks", "draw_noise")],
+    "readout (eq. 11, unwrap, causal filter)": [("gyrocli.pipeline.consumers:AngleReadout", "add")],
+    "angle error windows": [("gyrocli.pipeline.consumers:AngleErrors", "add")],
+    "zero-phase reference": [("gyrocli.pipeline.consumers:ZeroPhaseReference", "finish")],
+    "estimate errors, convergence": [("gyrocli.pipeline.consumers:EstimateErrors", "add")],
+    "metrics-only run file": [("gyrocli.storage.runfile", "write_run")],
+}
 
-    scenarios = [load_scenario(PAPER, {"seed": s, "output.traces": False})[0] for s in range(runs)]
-    sim = scenarios[0].simulation
-    samples = int(round(sim.duration * sim.sample_rate))
-    run(scenarios[0])  # imports, caches
-    kernel = alone = together = float("inf")
-    for _ in range(rounds):
-        kernel = min(kernel, time_kernel(1, samples, 1, 1) * samples)
+
+class PartClock:
+    """Thread CPU time spent in each part (``PARTS``), exclusive of the parts it calls, while
+    the callables are wrapped (``with PartClock() as clock``)."""
+
+    def __init__(self) -> None:
+        self.seconds = dict.fromkeys(PARTS, 0.0)
+        self._inner: list[float] = []
+        self._saved: list[tuple] = []
+
+    def __enter__(self) -> PartClock:
+        for label, targets in PARTS.items():
+            for where, name in targets:
+                module, _, cls = where.partition(":")
+                owner = importlib.import_module(module)
+                owner = getattr(owner, cls) if cls else owner
+                original = getattr(owner, name)
+                self._saved.append((owner, name, original))
+                setattr(owner, name, self._timed(label, original))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for owner, name, original in reversed(self._saved):
+            setattr(owner, name, original)
+
+    def _timed(self, label: str, f):
+        def timed(*args, **kwargs):
+            t0 = time.thread_time()
+            self._inner.append(0.0)
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent = time.thread_time() - t0
+                self.seconds[label] += spent - self._inner.pop()
+                if self._inner:
+                    self._inner[-1] += spent
+
+        return timed
+
+
+def paper_tasks(folder: Path, runs: int) -> list[dict]:
+    """``runs`` seeds of the paper's case, traces off, as a sweep sends them to ``execute``."""
+    doc = yaml.safe_load(scenario_yaml(load_scenario(PAPER, {"output.traces": False})[0]))
+    return [
+        {"index": i, "scenario": {**doc, "seed": i + 1}, "path": str(folder / f"{i}.h5")} for i in range(runs)
+    ]
+
+
+def time_parts(tasks: list[dict], batch: int) -> dict[str, float]:
+    """CPU seconds per run of each part and in all (``total``), ``tasks`` done ``batch`` at a
+    time (1: ``execute`` for each; more: ``execute_batch`` for each group, in lockstep)."""
+    from gyrocli.batch.execute import execute, execute_batch
+
+    with PartClock() as clock:
         t0 = time.thread_time()
-        for sc in scenarios:
-            run(sc)
-        alone = min(alone, (time.thread_time() - t0) / runs)
-        t0 = time.thread_time()
-        run_together(scenarios)
-        together = min(together, (time.thread_time() - t0) / runs)
-    print(
-        f"pipeline in one process, CPU time per run (best of {rounds}): the kernel alone "
-        f"{kernel * 1e3:.0f} ms; the run one at a time {alone * 1e3:.0f} ms = "
-        f"{alone / kernel - 1:.0%} beyond the kernel; {runs} together {together * 1e3:.0f} ms "
-        f"= {together / kernel - 1:.0%}"
-    )
+        if batch == 1:
+            for task in tasks:
+                execute(task)
+        else:
+            for i in range(0, len(tasks), batch):
+                execute_batch(tasks[i : i + batch])
+        total = time.thread_time() - t0
+    return {**{k: v / len(tasks) for k, v in clock.seconds.items()}, "total": total / len(tasks)}
+
+
+def pipeline_report(runs: int, rounds: int, batches: list[int]) -> None:
+    """CPU ms per run in this process of what a sweep's task does (validate the scenario,
+    kernel inputs, signals, noise, the consumers, the metrics-only HDF5 file) for the paper's
+    case with traces off, one run at a time (``execute``) and in batches (``execute_batch``):
+    the kernel's own time beside each part of the rest, timed in the same runs
+    (``PartClock``), the modes interleaved in each round, each figure the best of ``rounds``."""
+    modes = [1, *(b for b in batches if 1 < b <= runs)]
+    best: dict[int, dict[str, float]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tasks = paper_tasks(Path(tmp), runs)
+        time_parts(tasks[:1], 1)  # imports, caches
+        for _ in range(rounds):
+            for batch in modes:
+                got = time_parts(tasks, batch)
+                best[batch] = {k: min(v, best.get(batch, got)[k]) for k, v in got.items()}
+    names = {b: "alone" if b == 1 else f"batch {b}" for b in modes}
+    print(f"pipeline in one process, paper case traces off, CPU ms per run ({runs} runs, best of {rounds}):")
+    print(f"  {'':40s}" + "".join(f"{names[b]:>9s}" for b in modes))
+    for row in [*PARTS, "rest (glue, arrays)", "beyond the kernel", "total"]:
+        cells = []
+        for b in modes:
+            t = best[b]
+            beyond = t["total"] - t["kernel"]
+            rest = beyond - sum(t[k] for k in PARTS if k != "kernel")
+            cells.append({"rest (glue, arrays)": rest, "beyond the kernel": beyond}.get(row, t.get(row)))
+        print(f"  {row:40s}" + "".join(f"{c * 1e3:9.1f}" for c in cells))
+    ratio = "; ".join(f"{names[b]} {(t['total'] - t['kernel']) / t['kernel']:.0%}" for b, t in best.items())
+    print(f"  beyond the kernel / the kernel: {ratio} (target <= 30 %); {load_note()}")
 
 
 def sweep_file(folder: Path, runs: int, name: str = "bench", overrides: dict | None = None) -> Path:
@@ -210,23 +294,18 @@ def sweep_file(folder: Path, runs: int, name: str = "bench", overrides: dict | N
     return path
 
 
-def overhead(runs: list[dict]) -> None:
-    """Per-run overhead from a sweep's own records (worker processes, one BLAS thread)."""
+def overhead(runs: list[dict], label: str) -> None:
+    """Per-run overhead from a sweep's own records (worker processes, one BLAS thread, wall
+    clock): the kernel's ``kernel_seconds``, the rest of ``simulate.run`` (``wall_seconds``;
+    in a batch each run's share) and validation + file (``task_seconds``)."""
     kernel = statistics.median(r["metrics"]["kernel_seconds"] for r in runs)
     wall = statistics.median(r["metrics"]["wall_seconds"] for r in runs)
     task = statistics.median(r["task_seconds"] for r in runs)
-    ratio = statistics.median(
-        (r["task_seconds"] - r["metrics"]["kernel_seconds"]) / r["metrics"]["kernel_seconds"] for r in runs
-    )
     print(
-        f"per run (median of {len(runs)}, 1 worker): kernel {kernel * 1e3:.1f} ms, "
-        f"simulate.run {wall * 1e3:.1f} ms, execute (validate + run + write) "
-        f"{task * 1e3:.1f} ms"
-    )
-    print(
-        f"  overhead beyond the kernel: {(task - kernel) * 1e3:.1f} ms = {ratio:.0%} of the "
-        f"kernel (inside simulate.run: {(wall - kernel) / kernel:.0%}; validation + file: "
-        f"{(task - wall) / kernel:.0%})"
+        f"per run from the sweep's records ({label}, median of {len(runs)}): kernel "
+        f"{kernel * 1e3:.1f} ms, beyond it {(task - kernel) * 1e3:.1f} ms = {(task - kernel) / kernel:.0%} "
+        f"of the kernel (the rest of simulate.run {(wall - kernel) * 1e3:.1f} ms, validation + "
+        f"file {(task - wall) * 1e3:.1f} ms)"
     )
 
 
@@ -263,7 +342,7 @@ def main() -> None:
     kernel_report(batches, opts.kernel_samples, opts.rounds)
     if opts.kernel_only:
         return
-    pipeline_report(8, opts.rounds)
+    pipeline_report(16, opts.rounds, batches)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         sw = load_sweep(sweep_file(tmp, opts.runs))
@@ -306,7 +385,9 @@ def main() -> None:
 
         e1, s1, r1 = best["w1"]
         e2, s2, r2 = best["w2"]
-        overhead(r1)
+        overhead(r1, "1 worker, one run per task")
+        if max(batches) > 1:
+            overhead(best[f"b{max(batches)}"][2], f"1 worker, batches of {max(batches)}")
         print(
             f"processes, {opts.runs} runs, best of {opts.rounds}: 1 worker {s1:.2f} runs/s "
             f"steady ({e1:.2f} end to end); 2 workers {s2:.2f} runs/s steady ({e2:.2f} end "
