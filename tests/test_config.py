@@ -163,3 +163,28 @@ def test_malformed_rate_table_is_bad_input(tmp_path):
     r = CliRunner().invoke(app, ["run", str(scenario), "-o", str(tmp_path / "x.h5")])
     assert r.exit_code == 2 and "rate.file" in r.stderr and "Traceback" not in r.output
     assert not (tmp_path / "x.h5").exists()
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {},
+        {"name": 'é ✓ "quoted": colon # hash', "description": "long words " * 40 + "\nnew line\n\ttab"},
+        {"description": "- a dash: [a, b] {c}", "name": "yes"},
+        {"name": "null", "seed": 2**62},
+    ],
+)
+def test_scenario_yaml_block_by_block_is_the_whole_mapping_dumped(overrides):
+    import yaml
+
+    from gyrocli.scenario import scenario_yaml
+
+    checked = 0
+    for config in sorted(PAPER.parent.glob("*.yaml")):
+        try:
+            sc = load_scenario(config, overrides)[0]
+        except ScenarioError:
+            continue  # a sweep or a test plan, not a scenario
+        assert scenario_yaml(sc) == yaml.safe_dump(sc.model_dump(mode="json"), sort_keys=False)
+        checked += 1
+    assert checked >= 8  # every shipped scenario

@@ -80,6 +80,20 @@ def test_eq11_recovers_the_inclination_of_an_ellipse():
         np.testing.assert_allclose(orbit_angle(x, y, vx, vy, w0), phi, atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_eq11_in_three_buffers_has_the_bits_of_the_expression_written_out(seed):
+    rng = np.random.default_rng(seed)
+    w0 = 2 * math.pi * 3200
+    x, y = rng.normal(0.0, 1e-6, (2, 4000))
+    vx, vy = rng.normal(0.0, w0 * 1e-6, (2, 4000))
+    w2 = w0 * w0
+    ref = 0.5 * np.arctan2(2.0 * (w2 * x * y + vx * vy), w2 * (x * x - y * y) + (vx * vx - vy * vy))
+    np.testing.assert_array_equal(orbit_angle(x, y, vx, vy, w0), ref)
+    # One state (the start-up fit's), a scalar in and out.
+    one = orbit_angle(x[7], y[7], vx[7], vy[7], w0)
+    assert np.ndim(one) == 0 and one == ref[7]
+
+
 @pytest.mark.parametrize("order", [2, 5, 8])
 def test_butterworth_dc_gain_and_group_delay(order):
     fs, fc = 200e3, 200.0

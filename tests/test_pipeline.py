@@ -17,8 +17,19 @@ from scipy import signal
 from gyrocli.analysis.allan import AllanSeries
 from gyrocli.analysis.angle import CausalFilter, LagLine, Unwrapper, lowpass, wrap_half_turn_deg
 from gyrocli.analysis.attribution import _Cross
-from gyrocli.analysis.metrics import METRIC_ORDER, WindowStats
-from gyrocli.pipeline.chunks import Kernel, Part, RunContext, drive, running_integral
+from gyrocli.analysis.metrics import EXTREMES, METRIC_ORDER, POWER, SPREAD, WindowStats, add_computed
+from gyrocli.pipeline.chunks import (
+    ChunkBuffers,
+    Kernel,
+    Part,
+    RunContext,
+    chunk_signals,
+    drive,
+    running_integral,
+    sampled_truth,
+)
+from gyrocli.pipeline.consumers import EstimateErrors
+from gyrocli.pipeline.signals import draw_noise, exogenous, noise_stream
 from gyrocli.pipeline.simulate import consumers_for, gather, run
 from gyrocli.scenario import ScenarioError
 
@@ -422,3 +433,126 @@ def test_a_short_run_without_traces_scores_what_it_can():
     assert res.metrics["angle_error_std_deg"] is None and res.metrics["angle_offset_deg"] is None
     assert res.metrics["angle_error_std_uncompensated_deg"] is not None
     assert res.metrics["attribution"] == {"ideal_compensation_angle_error_std_deg": None}
+
+
+# --- Work shared, skipped or done in place: the same bits as the plain computation ---------
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**16), t0=st.floats(0.0, 0.01), span=st.floats(0.0, 0.01))
+def test_window_stats_keep_only_what_they_report_with_the_same_bits(seed, t0, span):
+    v = signal_of(seed)
+    full = WindowStats(t0, t0 + span, FS)
+    full.add(0, v)
+    for keep in ({SPREAD}, {POWER}, {EXTREMES}, {SPREAD, EXTREMES}, set()):
+        part = WindowStats(t0, t0 + span, FS, keep)
+        part.add(0, v)
+        assert (part.n, part.mean) == (full.n, full.mean)
+        kept = {
+            SPREAD: ("std",),
+            POWER: ("rms",),
+            EXTREMES: ("max_abs_about_mean", "max_abs_about_first"),
+        }
+        for what, props in kept.items():
+            for prop in props:
+                if what in keep:
+                    assert getattr(part, prop) == getattr(full, prop) or not full.n
+                else:
+                    with pytest.raises(ValueError, match="not kept"):
+                        getattr(part, prop)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    k0=st.integers(0, 2 * N),
+    windows=st.lists(st.tuples(st.floats(0.0, 0.03), st.floats(0.0, 0.01)), min_size=1, max_size=3),
+)
+def test_add_computed_gives_what_adding_the_whole_chunk_gives(seed, k0, windows):
+    v = signal_of(seed)
+    whole = [WindowStats(t0, t0 + span, FS) for t0, span in windows]
+    lazy = [WindowStats(t0, t0 + span, FS) for t0, span in windows]
+    asked = []
+    for w in whole:
+        w.add(k0, v * 3.0)
+    add_computed(lazy, k0, v.size, lambda s: (asked.append(s), v[s] * 3.0)[1])
+    for a, b in zip(whole, lazy):
+        assert (a.n, a.mean, a.m2, a.sumsq, a.min, a.max, a.first) == (
+            b.n,
+            b.mean,
+            b.m2,
+            b.sumsq,
+            b.min,
+            b.max,
+            b.first,
+        )
+    # Only the samples some window holds were computed, none at all for a chunk outside them.
+    inside = [s for s in (w.slice(k0, v.size) for w in whole) if s.start < s.stop]
+    if inside:
+        assert asked == [slice(min(s.start for s in inside), max(s.stop for s in inside))]
+    else:
+        assert asked == []
+
+
+def test_chunk_signals_are_shared_read_only_and_what_exogenous_gives():
+    sc = short_scenario()
+    first = chunk_signals(sc, 0, 2000)
+    np.testing.assert_array_equal(first.exo, exogenous(sc, 0, 2000))
+    with pytest.raises(ValueError, match="read-only"):
+        first.exo[0, 0] = 1.0
+    # Another seed has the same signals: computed once; another rate profile has its own.
+    assert chunk_signals(sc.model_copy(update={"seed": 7}), 0, 2000) is first
+    other = sc.model_copy(deep=True)
+    other.rate.amplitude_dps = 2.0 * sc.rate.amplitude_dps
+    assert chunk_signals(other, 0, 2000) is not first
+    # The truth they give is sampled_truth's, computed once for each carry.
+    dt = 1.0 / sc.simulation.sample_rate
+    omega, truth, carry = first.truth(1500, 1, dt, 0.25)
+    ref = sampled_truth(first.exo, 1500, 1, dt, 0.25)
+    np.testing.assert_array_equal(omega, ref[0])
+    np.testing.assert_array_equal(truth, ref[1])
+    assert carry == ref[2] and first.truth(1500, 1, dt, 0.25)[1] is truth
+    assert not truth.flags.writeable
+
+
+def test_a_run_is_the_same_whatever_ran_before_it_in_the_process():
+    sc = short_scenario()
+    other = sc.model_copy(deep=True)
+    other.rate.amplitude_dps = 0.5 * sc.rate.amplitude_dps
+    fresh = run(sc).metrics
+    run(other)  # fills the shared signals with another profile's
+    again = run(sc).metrics
+    for key in ("wall_seconds", "kernel_seconds"):
+        fresh.pop(key), again.pop(key)
+    assert again == fresh
+
+
+def test_chunk_buffers_are_reused_and_advance_alone_gets_new_arrays():
+    sc = short_scenario()
+    buffers = ChunkBuffers()
+    a = Kernel(sc, None).advance(0, 1000, buffers)
+    b = Kernel(sc, None).advance(0, 800, buffers)
+    assert np.shares_memory(a.trace, b.trace)  # the second chunk overwrote the first
+    kernel = Kernel(sc, None)
+    c, d = kernel.advance(0, 1000), kernel.advance(1000, 1000)
+    assert not np.shares_memory(c.trace, d.trace)
+    np.testing.assert_array_equal(Kernel(sc, None).advance(0, 1000).trace, c.trace)
+    # The noise drawn into a buffer is the noise drawn new.
+    out = np.empty((3, 500, 2))
+    drawn = draw_noise(noise_stream(4), 0.5, 500, out=out[1])
+    assert drawn.base is not None and np.shares_memory(drawn, out)
+    np.testing.assert_array_equal(drawn, draw_noise(noise_stream(4), 0.5, 500))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**16), tol=st.floats(1e-4, 0.5), nan_at=st.integers(-1, 999))
+def test_the_convergence_check_finds_the_last_sample_out_of_tolerance(seed, tol, nan_at):
+    rng = np.random.default_rng(seed)
+    rel = rng.normal(0.0, 0.2, 1000) * np.exp(-np.arange(1000) / rng.uniform(10, 500))
+    if nan_at >= 0:
+        rel[nan_at] = np.nan  # NaN is out of tolerance
+    check = EstimateErrors()
+    check.tol, check.last_unconverged = tol, 5
+    check._check_tolerance(40, rel)
+    bad = np.flatnonzero(~(np.abs(rel) <= tol))
+    assert check.last_unconverged == (40 + int(bad[-1]) if bad.size else 5)
