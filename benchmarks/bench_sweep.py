@@ -184,7 +184,10 @@ PARTS = {
     "validation": [("gyrocli.batch.execute", "build_scenario")],
     "kernel inputs": [("gyrocli.pipeline.chunks:Kernel", "__init__")],
     "signals at RK4 half-steps": [("gyrocli.pipeline.chunks", "exogenous")],
-    "true angle": [("gyrocli.pipeline.chunks:ChunkSignals", "truth")],
+    "true angle": [
+        ("gyrocli.pipeline.chunks:ChunkSignals", "truth"),
+        ("gyrocli.pipeline.chunks", "sampled_truth"),
+    ],
     "noise": [("gyrocli.pipeline.chunks", "draw_noise")],
     "readout (eq. 11, unwrap, causal filter)": [("gyrocli.pipeline.consumers:AngleReadout", "add")],
     "angle error windows": [("gyrocli.pipeline.consumers:AngleErrors", "add")],
@@ -208,8 +211,10 @@ class PartClock:
             for where, name in targets:
                 module, _, cls = where.partition(":")
                 owner = importlib.import_module(module)
-                owner = getattr(owner, cls) if cls else owner
-                original = getattr(owner, name)
+                owner = getattr(owner, cls, None) if cls else owner
+                original = getattr(owner, name, None)
+                if original is None:  # a part the code measured does not have (an older version)
+                    continue
                 self._saved.append((owner, name, original))
                 setattr(owner, name, self._timed(label, original))
         return self
