@@ -15,7 +15,15 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from gyrocli.analysis.allan import AllanSeries
-from gyrocli.analysis.angle import CausalFilter, LagLine, Unwrapper, lowpass, wrap_half_turn_deg
+from gyrocli.analysis.angle import (
+    CausalFilter,
+    LagLine,
+    Unwrapper,
+    lowpass,
+    wrap_half_turn_deg,
+    zero_phase,
+    zero_phase_padding,
+)
 from gyrocli.analysis.attribution import _Cross
 from gyrocli.analysis.metrics import EXTREMES, METRIC_ORDER, POWER, SPREAD, WindowStats, add_computed
 from gyrocli.pipeline.chunks import (
@@ -556,3 +564,16 @@ def test_the_convergence_check_finds_the_last_sample_out_of_tolerance(seed, tol,
     check._check_tolerance(40, rel)
     bad = np.flatnonzero(~(np.abs(rel) <= tol))
     assert check.last_unconverged == (40 + int(bad[-1]) if bad.size else 5)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**16), order=st.sampled_from([2, 5, 8]), start=st.integers(0, N - 1))
+def test_zero_phase_from_a_sample_on_is_scipys_sosfiltfilt_bit_for_bit(seed, order, start):
+    u = signal_of(seed)
+    sos = lowpass(order, 200.0, FS)
+    np.testing.assert_array_equal(zero_phase(sos, u, start), signal.sosfiltfilt(sos, u)[start:])
+    # Its padding is sosfiltfilt's: one sample more is the shortest signal it takes.
+    pad = zero_phase_padding(sos)
+    zero_phase(sos, u[: pad + 1])
+    with pytest.raises(ValueError):
+        signal.sosfiltfilt(sos, u[:pad])

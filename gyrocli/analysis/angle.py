@@ -143,6 +143,24 @@ class CausalFilter:
         return y
 
 
-def zero_phase(sos: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Offline, zero-phase version of the same filter (a reference, not a sensor)."""
-    return signal.sosfiltfilt(sos, u)
+def zero_phase_padding(sos: np.ndarray) -> int:
+    """The samples scipy's ``sosfiltfilt`` pads a signal with at each end (its default)."""
+    return 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+
+
+def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
+    """Offline, zero-phase version of the same filter (a reference, not a sensor), from sample
+    ``start`` on: ``scipy.signal.sosfiltfilt(sos, u)[start:]``, bit for bit, its steps
+    written out (odd extension, forward pass from rest at the first value, backward pass from
+    rest at the last) so that the backward pass stops at ``start``: a recursive filter's
+    output at a sample depends only on what it has seen, and what is scored starts there.
+    """
+    edge = zero_phase_padding(sos)
+    if u.size <= edge:
+        raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")
+    ext = np.concatenate((2 * u[0] - u[edge:0:-1], u, 2 * u[-1] - u[-2 : -(edge + 2) : -1]))
+    zi = signal.sosfilt_zi(sos)
+    forward, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
+    # Backward from the extension's end down to sample ``start`` (at ``start + edge`` in ext).
+    backward, _ = signal.sosfilt(sos, forward[: start + edge - 1 : -1], zi=zi * forward[-1])
+    return backward[edge:][::-1]

@@ -35,6 +35,7 @@ from ..analysis.angle import (
     orbit_angle,
     wrap_half_turn_deg,
     zero_phase,
+    zero_phase_padding,
 )
 from ..analysis.attribution import TERMS as ATTRIBUTION_TERMS
 from ..analysis.attribution import Attribution
@@ -181,9 +182,7 @@ class ZeroPhaseReference:
     def start(self, context: RunContext) -> None:
         self.keep = context.n_total <= ZERO_PHASE_MAX_SAMPLES
         self.stats = context.window("angle_window", {SPREAD})
-        sos = self.readout.sos
-        # scipy's sosfiltfilt pads the signal by this many samples at each end.
-        padlen = 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+        padlen = zero_phase_padding(self.readout.sos)
         if self.keep and context.n_total <= padlen:
             sc = context.scenario
             raise ScenarioError(
@@ -201,12 +200,12 @@ class ZeroPhaseReference:
     def finish(self, end: RunEnd) -> Part:
         std = math.nan
         if self.keep and self.phi and end.ok:
-            # The whole run is filtered both ways; only the window is scored.
-            full = zero_phase(self.readout.sos, np.concatenate(self.phi))
-            w = self.stats.slice(0, full.size)
-            truth = np.concatenate(self.truth)[w]
-            measured = np.degrees(np.negative(full[w]))
-            measured -= np.degrees(truth)
+            # The whole run is filtered forward; only the window is scored, so the backward
+            # pass stops at its start.
+            phi = np.concatenate(self.phi)
+            w = self.stats.slice(0, phi.size)
+            measured = np.degrees(np.negative(zero_phase(self.readout.sos, phi, w.start)[: w.stop - w.start]))
+            measured -= np.degrees(np.concatenate(self.truth)[w])
             self.stats.add(w.start, measured)
             std = self.stats.std
         return Part({"angle_error_std_zero_phase_deg": finite_or_none(std)})
