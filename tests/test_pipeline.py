@@ -20,6 +20,7 @@ from gyrocli.analysis.angle import (
     LagLine,
     Unwrapper,
     lowpass,
+    steady_state,
     wrap_half_turn_deg,
     zero_phase,
     zero_phase_padding,
@@ -572,6 +573,8 @@ def test_zero_phase_from_a_sample_on_is_scipys_sosfiltfilt_bit_for_bit(seed, ord
     u = signal_of(seed)
     sos = lowpass(order, 200.0, FS)
     np.testing.assert_array_equal(zero_phase(sos, u, start), signal.sosfiltfilt(sos, u)[start:])
+    np.testing.assert_array_equal(steady_state(sos), signal.sosfilt_zi(sos))  # cached, read-only
+    assert not steady_state(sos).flags.writeable
     # Its padding is sosfiltfilt's: one sample more is the shortest signal it takes.
     pad = zero_phase_padding(sos)
     zero_phase(sos, u[: pad + 1])

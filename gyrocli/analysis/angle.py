@@ -103,10 +103,29 @@ def dc_group_delay(sos: np.ndarray, fs: float) -> float:
 
     Near DC the phase is -2 pi f tau, so tau is read off the phase at a frequency far
     below the corner (group_delay itself is singular at exactly 0 Hz for these filters).
+    Cached by the design's values: every run of a sweep asks it of the same filter.
     """
+    return _dc_group_delay(sos.tobytes(), len(sos), fs)
+
+
+@functools.lru_cache(maxsize=32)
+def _dc_group_delay(sos: bytes, sections: int, fs: float) -> float:
     f = 1e-4 * fs / 2
-    _, h = signal.sosfreqz(sos, worN=[f], fs=fs)
+    _, h = signal.sosfreqz(np.frombuffer(sos).reshape(sections, 6), worN=[f], fs=fs)
     return float(-np.angle(h[0]) / (2 * np.pi * f))
+
+
+def steady_state(sos: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfilt_zi(sos)``, read-only, cached by the design's values: the
+    filter's state in steady state at a unit input, which every run starts its filters from."""
+    return _steady_state(sos.tobytes(), len(sos))
+
+
+@functools.lru_cache(maxsize=32)
+def _steady_state(sos: bytes, sections: int) -> np.ndarray:
+    zi = signal.sosfilt_zi(np.frombuffer(sos).reshape(sections, 6))
+    zi.setflags(write=False)
+    return zi
 
 
 @functools.lru_cache(maxsize=32)
@@ -138,7 +157,7 @@ class CausalFilter:
         if self.zi is None:
             # Start in steady state at the first value, as a sensor switched on would settle
             # (a band-pass has no DC gain, so this is a start at rest for it).
-            self.zi = signal.sosfilt_zi(self.sos) * u[0]
+            self.zi = steady_state(self.sos) * u[0]
         y, self.zi = signal.sosfilt(self.sos, u, zi=self.zi)
         return y
 
@@ -159,7 +178,7 @@ def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
     if u.size <= edge:
         raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")
     ext = np.concatenate((2 * u[0] - u[edge:0:-1], u, 2 * u[-1] - u[-2 : -(edge + 2) : -1]))
-    zi = signal.sosfilt_zi(sos)
+    zi = steady_state(sos)
     forward, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
     # Backward from the extension's end down to sample ``start`` (at ``start + edge`` in ext).
     backward, _ = signal.sosfilt(sos, forward[: start + edge - 1 : -1], zi=zi * forward[-1])
