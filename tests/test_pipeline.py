@@ -580,3 +580,23 @@ def test_zero_phase_from_a_sample_on_is_scipys_sosfiltfilt_bit_for_bit(seed, ord
     zero_phase(sos, u[: pad + 1])
     with pytest.raises(ValueError):
         signal.sosfiltfilt(sos, u[:pad])
+
+
+def _unwrapped_sample_by_sample(phi: np.ndarray, turns: int = 0, prev: float | None = None) -> np.ndarray:
+    """The unwrapping written out: pi times the running count of half-turn jumps, every sample."""
+    steps = np.diff(phi, prepend=phi[0] if prev is None else prev)
+    return phi + np.pi * (turns - np.cumsum(np.rint(steps / np.pi).astype(np.int64)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**16), jumps=st.integers(0, 300), points=cuts(N, 4))
+def test_unwrapper_segment_by_segment_has_the_bits_of_the_count_sample_by_sample(seed, jumps, points):
+    rng = np.random.default_rng(seed)
+    # An inclination wrapped into (-pi/2, pi/2]: few jumps, or many (an orbit on the branch cut).
+    phi = np.cumsum(rng.normal(0.0, 0.05, N)) + rng.normal(0.0, 1.0)
+    phi[rng.integers(0, N, jumps)] += rng.choice([-1.0, 1.0], jumps) * np.pi * 0.99
+    phi = (phi + np.pi / 2) % np.pi - np.pi / 2
+    np.testing.assert_array_equal(Unwrapper()(phi), _unwrapped_sample_by_sample(phi))
+    unwrap = Unwrapper()
+    parts = [unwrap(c) for c in pieces(phi, points)]
+    np.testing.assert_array_equal(np.concatenate(parts), _unwrapped_sample_by_sample(phi))

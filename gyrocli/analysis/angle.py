@@ -38,6 +38,10 @@ def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0
     return phi[0] if scalar else phi
 
 
+# Beyond this many jumps in a chunk the unwrapper counts half turns sample by sample.
+MAX_SEGMENTS = 64
+
+
 class Unwrapper:
     """Unwraps an angle of period pi across chunks.
 
@@ -54,9 +58,26 @@ class Unwrapper:
             return phi
         prev = phi[0] if self.last_raw is None else self.last_raw
         steps = np.diff(phi, prepend=prev)
-        turns = self.turns - np.cumsum(np.rint(steps / np.pi).astype(np.int64))
-        self.last_raw, self.turns = float(phi[-1]), int(turns[-1])
-        return phi + np.pi * turns
+        # Only a step of more than a quarter turn can be a jump (rint(step / pi) != 0 needs
+        # half a turn; NaN is kept, as the count it gives): a chunk has a few, so the count
+        # is piecewise constant and added segment by segment, the same bits as adding
+        # pi * count sample by sample.
+        at = np.flatnonzero(~(np.abs(steps) < 0.25 * np.pi))
+        jumps = np.rint(steps[at] / np.pi).astype(np.int64)
+        at, jumps = at[jumps != 0], jumps[jumps != 0]
+        self.last_raw = float(phi[-1])
+        if at.size > MAX_SEGMENTS:  # an orbit on the branch cut: the count sample by sample
+            counted = np.zeros(phi.size, dtype=np.int64)
+            counted[at] = jumps
+            turns = self.turns - np.cumsum(counted)
+            self.turns = int(turns[-1])
+            return phi + np.pi * turns
+        counts = self.turns - np.cumsum(jumps)
+        out = np.empty_like(phi)
+        for a, b, count in zip([0, *at], [*at, phi.size], [self.turns, *counts]):
+            np.add(phi[a:b], np.pi * count, out=out[a:b])
+        self.turns = int(counts[-1]) if counts.size else self.turns
+        return out
 
 
 def wrap_half_turn_deg(angle_deg: float) -> float:
