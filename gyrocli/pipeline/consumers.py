@@ -213,7 +213,11 @@ class ZeroPhaseReference:
 
 def _relative(estimate: np.ndarray, true: float) -> np.ndarray:
     """Relative error; a parameter that is truly 0 (kxy = 0, say) gets its absolute error."""
-    return estimate / true - 1.0 if true != 0 else estimate
+    if true == 0:
+        return estimate
+    rel = estimate / true
+    rel -= 1.0  # in place: estimate / true - 1.0, one array fewer at 200 kHz
+    return rel
 
 
 def _parameter_error(theta: np.ndarray | None, m_hat: np.ndarray, true: float, s: slice) -> np.ndarray:
