@@ -9,7 +9,8 @@ Nothing here allocates or touches Python objects inside the step loop.
 """
 
 from libc.math cimport cos, exp, fabs, floor, isfinite, sin, sqrt
-from libc.stdlib cimport free, malloc
+from libc.stdlib cimport free
+from posix.stdlib cimport posix_memalign
 from posix.time cimport clock_gettime, timespec, CLOCK_MONOTONIC
 
 # Params, State, TraceRow and the constants of contract.h, declared for Cython at build time.
@@ -34,11 +35,15 @@ TRACE_DTYPE = np.asarray(<TraceRow[:1]>(&_trace_example)).dtype
 # sub-steps (Uniform, read from the first run; simulate_batch refuses a batch that differs).
 # Everything else (the plant, the gains, the noise, the seeds) is per run. The state, the gain
 # matrix and the per-run parameters are laid out run-innermost, [entry][run], in blocks of
-# 1, 2, 4 or 8 runs (the lane types below): every inner loop runs over a block's runs with a
-# width the compiler knows, so it vectorises them. A single run is a block of one, through the
-# same code. Each run's arithmetic is the scalar arithmetic, in the same order: no operation
-# combines two runs, and the build forbids FMA contraction and reassociation (meson.build), so
-# a run gives the same bits alone or in any batch.
+# 1, 2, 4 or 8 runs (the lane types below). The RK4 step and the update of Gamma are C
+# (lanes.h): an entry of a block is one GCC vector of W doubles, so one statement steps the
+# block's runs at once and a stage's values stay in registers; the blocks of 4 and 8 are built
+# for baseline x86-64 and for AVX2, the loader picking one by the CPU's features. What happens
+# once per sample (the reading, the sampled controller, the trace, the detector) is here, run
+# by run. A single run is a block of one, through the same code. Each run's arithmetic is the
+# scalar arithmetic, in the same order: no operation combines two runs, and the build forbids
+# FMA contraction and reassociation (meson.build), so a run gives the same bits alone, in any
+# batch, and on either instruction set (tests/test_batch.py, tests/test_kernel_isa.py).
 # =============================================================================================
 
 cdef extern from "lanes.h" nogil:
@@ -381,7 +386,9 @@ ctypedef fused lanes:
 
 cdef enum:
     MAXW = 8  # the widest block
-    BLOCK_ENTRIES = 6 * NS + NTHETA * NTHETA + NQ  # a block's workspace, per run
+    # A block's workspace, per run: state, Gamma, RK4 stages and stage state, parameters, and
+    # the stage inputs (3 I_ROWS), the held noise (2), the carousel's rate and Gamma's fade.
+    BLOCK_ENTRIES = 6 * NS + NTHETA * NTHETA + NQ + 3 * I_ROWS + 4
 
 
 cdef struct Batch:
@@ -410,10 +417,10 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     cdef double* G = X + NS * W
     cdef double* work = G + NTHETA * NTHETA * W  # the RK4 stages and the stage's state
     cdef double* Q = work + 5 * NS * W
-    cdef double wc[MAXW]
-    cdef double fade[MAXW]
-    cdef double N[2 * MAXW]
-    cdef double I[12 * MAXW]
+    cdef double* I = Q + NQ * W
+    cdef double* N = I + 3 * I_ROWS * W
+    cdef double* wc = N + 2 * W
+    cdef double* fade = wc + W
     cdef const double* exo[MAXW]
     cdef const double* noise[MAXW]
     cdef const double* e
@@ -422,6 +429,7 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     cdef double* row
     cdef double zx, zy, ux, uy
     cdef bint live[MAXW]
+    cdef bint recorded
     cdef int st[MAXW]
     cdef int b, i, s, nlive = W, sub = U.sub
     cdef Py_ssize_t k, rb
@@ -441,6 +449,7 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
     for k in range(B.n):
         # What happens once per sample, run by run: the reading, the sampled controller, the
         # trace row, the change detector.
+        recorded = B.trace != NULL and k % B.decimate == 0
         for b in range(W):
             x = X + b
             q = Q + b
@@ -456,7 +465,7 @@ cdef void run_block(lanes* block, const Uniform* U, const Batch* B, Py_ssize_t b
             else:
                 N[b] = noise[b][k * B.noise_row]
                 N[W + b] = noise[b][k * B.noise_row + 1]
-            if B.trace != NULL and k % B.decimate == 0 and live[b]:
+            if recorded and live[b]:
                 row = B.trace + (b0 + b) * B.trace_run + (k // B.decimate) * B.trace_row
                 for i in range(T_UX):
                     row[i * B.trace_col] = x[i * W]  # the state's first T_UX entries (contract.h)
@@ -562,9 +571,10 @@ cdef inline double now() noexcept nogil:
     return ts.tv_sec + 1e-9 * ts.tv_nsec
 
 
-# The widest block simulate_batch uses unless told. On the reference machine no wider block
-# measured faster per run than one run at a time (docs/performance.md; measure yours with
-# python benchmarks/bench_sweep.py --kernel-only), so runs are stepped one by one by default.
+# The widest block simulate_batch uses unless told: on the reference machine blocks of 4 (one
+# AVX2 register an entry) step a run 2.4-3x faster than one at a time, blocks of 8 (two
+# registers an entry, and more than the registers hold) only 1.2-1.5x (docs/performance.md;
+# measure yours with python benchmarks/bench_sweep.py --kernel-only).
 DEFAULT_BLOCK = 4
 
 
@@ -624,8 +634,9 @@ def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
     B.decimate = decimate
     B.status = &status_v[0]
     B.steps = &steps_v[0]
-    cdef double* ws = <double*>malloc(BLOCK_ENTRIES * MAXW * sizeof(double))
-    if ws == NULL:
+    # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
+    cdef double* ws = NULL
+    if posix_memalign(<void**>&ws, 64, BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:
         raise MemoryError()
     cdef double t_start, t_end
     cdef Py_ssize_t b0 = 0
