@@ -49,7 +49,7 @@ import numpy as np
 import yaml
 
 from gyrocli.analysis.metrics import flatten
-from gyrocli.batch.sweep import load_sweep, run_sweep
+from gyrocli.batch.sweep import DEFAULT_BATCH, load_sweep, run_sweep
 from gyrocli.kernel import _core
 from gyrocli.kernel import layout as L
 from gyrocli.kernel.inputs import kernel_inputs
@@ -381,8 +381,7 @@ def main() -> None:
                 keep("w1", timed(sw, tmp / f"w1-{k}", workers=1))
                 keep("w2", timed(sw, tmp / f"w2-{k}", workers=2))
                 for b in batches:
-                    if b > 1:
-                        keep(f"b{b}", timed(sw, tmp / f"b{b}-{k}", workers=1, batch=b), end_to_end=True)
+                    keep(f"b{b}", timed(sw, tmp / f"b{b}-{k}", workers=1, batch=b), end_to_end=True)
                 keep("tiny-w2", timed(tiny, tmp / f"tiny-w2-{k}", workers=2))
                 if client is not None:
                     keep("dask", timed(sw, tmp / f"dask-{k}", workers=2, scheduler=client))
@@ -396,11 +395,11 @@ def main() -> None:
 
         e1, s1, r1 = best["w1"]
         e2, s2, r2 = best["w2"]
-        overhead(r1, "1 worker, one run per task")
-        if max(batches) > 1:
-            overhead(best[f"b{max(batches)}"][2], f"1 worker, batches of {max(batches)}")
+        for b in batches:
+            overhead(best[f"b{b}"][2], f"1 worker, batches of {b}" if b > 1 else "1 worker, one run per task")
         print(
-            f"processes, {opts.runs} runs, best of {opts.rounds}: 1 worker {s1:.2f} runs/s "
+            f"processes (run_sweep's default batch of {DEFAULT_BATCH}), {opts.runs} runs, best of "
+            f"{opts.rounds}: 1 worker {s1:.2f} runs/s "
             f"steady ({e1:.2f} end to end); 2 workers {s2:.2f} runs/s steady ({e2:.2f} end "
             "to end)"
         )
