@@ -2,6 +2,11 @@
 
 All pieces work on chunks with explicit carried state, so a 100 s run is processed with
 bounded memory and gives the same numbers as one pass.
+
+scipy.signal is imported where it is used, not here: importing it takes about 2 s (scipy
+1.17), which every process that imports this module without filtering anything (a sweep's
+main process, ``gyro compare``) would pay. A sweep's worker processes have it preloaded
+(``batch/execute.py``).
 """
 
 from __future__ import annotations
@@ -10,7 +15,6 @@ import functools
 import math
 
 import numpy as np
-from scipy import signal
 
 
 def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
@@ -116,6 +120,8 @@ class LagLine:
 @functools.lru_cache(maxsize=32)
 def lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
     """Digital Butterworth low-pass as second-order sections (cached: sweeps reuse it)."""
+    from scipy import signal  # on first use: see the module's note
+
     return signal.butter(order, cutoff_hz, fs=fs, output="sos")
 
 
@@ -131,6 +137,8 @@ def dc_group_delay(sos: np.ndarray, fs: float) -> float:
 
 @functools.lru_cache(maxsize=32)
 def _dc_group_delay(sos: bytes, sections: int, fs: float) -> float:
+    from scipy import signal  # on first use: see the module's note
+
     f = 1e-4 * fs / 2
     _, h = signal.sosfreqz(np.frombuffer(sos).reshape(sections, 6), worN=[f], fs=fs)
     return float(-np.angle(h[0]) / (2 * np.pi * f))
@@ -144,6 +152,8 @@ def steady_state(sos: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=32)
 def _steady_state(sos: bytes, sections: int) -> np.ndarray:
+    from scipy import signal  # on first use: see the module's note
+
     zi = signal.sosfilt_zi(np.frombuffer(sos).reshape(sections, 6))
     zi.setflags(write=False)
     return zi
@@ -152,6 +162,8 @@ def _steady_state(sos: bytes, sections: int) -> np.ndarray:
 @functools.lru_cache(maxsize=32)
 def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> np.ndarray:
     """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow)."""
+    from scipy import signal  # on first use: see the module's note
+
     return signal.butter(
         order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass", fs=fs, output="sos"
     )
@@ -159,6 +171,8 @@ def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> n
 
 def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:
     """Group delay of the filter at f (s), from the slope of its unwrapped phase."""
+    from scipy import signal  # on first use: see the module's note
+
     df = 1e-3 * f_hz
     _, h = signal.sosfreqz(sos, worN=[f_hz - df, f_hz + df], fs=fs)
     dphi = np.angle(h[1] / h[0])
@@ -173,6 +187,8 @@ class CausalFilter:
         self.zi: np.ndarray | None = None
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
+        from scipy import signal  # on first use: see the module's note
+
         if u.size == 0:
             return u
         if self.zi is None:
@@ -195,6 +211,8 @@ def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
     rest at the last) so that the backward pass stops at ``start``: a recursive filter's
     output at a sample depends only on what it has seen, and what is scored starts there.
     """
+    from scipy import signal  # on first use: see the module's note
+
     edge = zero_phase_padding(sos)
     if u.size <= edge:
         raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")

@@ -222,7 +222,7 @@ def _context():
         # this process does (its pipe to us closes), and its workers with it.
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload(
-            ["gyrocli.batch.execute", "gyrocli.pipeline.simulate", "gyrocli.storage.runfile"]
+            ["gyrocli.batch.execute", "gyrocli.pipeline.simulate", "gyrocli.storage.runfile", "scipy.signal"]
         )
         return ctx
     return multiprocessing.get_context("spawn")
