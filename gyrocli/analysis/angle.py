@@ -2,6 +2,11 @@
 
 All pieces work on chunks with explicit carried state, so a 100 s run is processed with
 bounded memory and gives the same numbers as one pass.
+
+scipy.signal is imported where it is used, not here: importing it takes about 2 s (scipy
+1.17), which every process that imports this module without filtering anything (a sweep's
+main process, ``gyro compare``) would pay. A sweep's worker processes have it preloaded
+(``batch/execute.py``).
 """
 
 from __future__ import annotations
@@ -10,13 +15,35 @@ import functools
 import math
 
 import numpy as np
-from scipy import signal
 
 
 def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
-    """Inclination of the ellipse through (x, y, vx, vy) at frequency w0, eq. 11 (rad, wrapped)."""
+    """Inclination of the ellipse through (x, y, vx, vy) at frequency w0, eq. 11 (rad, wrapped).
+
+    ``0.5 atan2(2 (w0^2 x y + vx vy), w0^2 (x^2 - y^2) + (vx^2 - vy^2))``, each operation in
+    that order (the same bits as the expression written out), in three buffers rather than a
+    temporary per operation: at 200 kHz these are the readout's largest arrays.
+    """
+    scalar = np.ndim(x) == 0  # one state (the start-up fit's)
+    x, y, vx, vy = (np.atleast_1d(np.asarray(a, dtype=float)) for a in (x, y, vx, vy))
     w2 = w0 * w0
-    return 0.5 * np.arctan2(2.0 * (w2 * x * y + vx * vy), w2 * (x * x - y * y) + (vx * vx - vy * vy))
+    den, scratch, tmp = np.multiply(x, x), np.multiply(y, y), np.empty(x.shape)
+    den -= scratch
+    den *= w2
+    np.multiply(vx, vx, out=scratch)
+    scratch -= np.multiply(vy, vy, out=tmp)
+    den += scratch
+    num = np.multiply(x, w2, out=scratch)
+    num *= y
+    num += np.multiply(vx, vy, out=tmp)
+    num *= 2.0
+    phi = np.arctan2(num, den, out=num)
+    phi *= 0.5
+    return phi[0] if scalar else phi
+
+
+# Beyond this many jumps in a chunk the unwrapper counts half turns sample by sample.
+MAX_SEGMENTS = 64
 
 
 class Unwrapper:
@@ -35,9 +62,26 @@ class Unwrapper:
             return phi
         prev = phi[0] if self.last_raw is None else self.last_raw
         steps = np.diff(phi, prepend=prev)
-        turns = self.turns - np.cumsum(np.rint(steps / np.pi).astype(np.int64))
-        self.last_raw, self.turns = float(phi[-1]), int(turns[-1])
-        return phi + np.pi * turns
+        # Only a step of more than a quarter turn can be a jump (rint(step / pi) != 0 needs
+        # half a turn; NaN is kept, as the count it gives): a chunk has a few, so the count
+        # is piecewise constant and added segment by segment, the same bits as adding
+        # pi * count sample by sample.
+        at = np.flatnonzero(~(np.abs(steps) < 0.25 * np.pi))
+        jumps = np.rint(steps[at] / np.pi).astype(np.int64)
+        at, jumps = at[jumps != 0], jumps[jumps != 0]
+        self.last_raw = float(phi[-1])
+        if at.size > MAX_SEGMENTS:  # an orbit on the branch cut: the count sample by sample
+            counted = np.zeros(phi.size, dtype=np.int64)
+            counted[at] = jumps
+            turns = self.turns - np.cumsum(counted)
+            self.turns = int(turns[-1])
+            return phi + np.pi * turns
+        counts = self.turns - np.cumsum(jumps)
+        out = np.empty_like(phi)
+        for a, b, count in zip([0, *at], [*at, phi.size], [self.turns, *counts]):
+            np.add(phi[a:b], np.pi * count, out=out[a:b])
+        self.turns = int(counts[-1]) if counts.size else self.turns
+        return out
 
 
 def wrap_half_turn_deg(angle_deg: float) -> float:
@@ -76,6 +120,8 @@ class LagLine:
 @functools.lru_cache(maxsize=32)
 def lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
     """Digital Butterworth low-pass as second-order sections (cached: sweeps reuse it)."""
+    from scipy import signal  # on first use: see the module's note
+
     return signal.butter(order, cutoff_hz, fs=fs, output="sos")
 
 
@@ -84,15 +130,40 @@ def dc_group_delay(sos: np.ndarray, fs: float) -> float:
 
     Near DC the phase is -2 pi f tau, so tau is read off the phase at a frequency far
     below the corner (group_delay itself is singular at exactly 0 Hz for these filters).
+    Cached by the design's values: every run of a sweep asks it of the same filter.
     """
+    return _dc_group_delay(sos.tobytes(), len(sos), fs)
+
+
+@functools.lru_cache(maxsize=32)
+def _dc_group_delay(sos: bytes, sections: int, fs: float) -> float:
+    from scipy import signal  # on first use: see the module's note
+
     f = 1e-4 * fs / 2
-    _, h = signal.sosfreqz(sos, worN=[f], fs=fs)
+    _, h = signal.sosfreqz(np.frombuffer(sos).reshape(sections, 6), worN=[f], fs=fs)
     return float(-np.angle(h[0]) / (2 * np.pi * f))
+
+
+def steady_state(sos: np.ndarray) -> np.ndarray:
+    """``scipy.signal.sosfilt_zi(sos)``, read-only, cached by the design's values: the
+    filter's state in steady state at a unit input, which every run starts its filters from."""
+    return _steady_state(sos.tobytes(), len(sos))
+
+
+@functools.lru_cache(maxsize=32)
+def _steady_state(sos: bytes, sections: int) -> np.ndarray:
+    from scipy import signal  # on first use: see the module's note
+
+    zi = signal.sosfilt_zi(np.frombuffer(sos).reshape(sections, 6))
+    zi.setflags(write=False)
+    return zi
 
 
 @functools.lru_cache(maxsize=32)
 def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> np.ndarray:
     """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow)."""
+    from scipy import signal  # on first use: see the module's note
+
     return signal.butter(
         order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass", fs=fs, output="sos"
     )
@@ -100,6 +171,8 @@ def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> n
 
 def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:
     """Group delay of the filter at f (s), from the slope of its unwrapped phase."""
+    from scipy import signal  # on first use: see the module's note
+
     df = 1e-3 * f_hz
     _, h = signal.sosfreqz(sos, worN=[f_hz - df, f_hz + df], fs=fs)
     dphi = np.angle(h[1] / h[0])
@@ -114,16 +187,38 @@ class CausalFilter:
         self.zi: np.ndarray | None = None
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
+        from scipy import signal  # on first use: see the module's note
+
         if u.size == 0:
             return u
         if self.zi is None:
             # Start in steady state at the first value, as a sensor switched on would settle
             # (a band-pass has no DC gain, so this is a start at rest for it).
-            self.zi = signal.sosfilt_zi(self.sos) * u[0]
+            self.zi = steady_state(self.sos) * u[0]
         y, self.zi = signal.sosfilt(self.sos, u, zi=self.zi)
         return y
 
 
-def zero_phase(sos: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Offline, zero-phase version of the same filter (a reference, not a sensor)."""
-    return signal.sosfiltfilt(sos, u)
+def zero_phase_padding(sos: np.ndarray) -> int:
+    """The samples scipy's ``sosfiltfilt`` pads a signal with at each end (its default)."""
+    return 3 * (2 * len(sos) + 1 - min((sos[:, 2] == 0).sum(), (sos[:, 5] == 0).sum()))
+
+
+def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
+    """Offline, zero-phase version of the same filter (a reference, not a sensor), from sample
+    ``start`` on: ``scipy.signal.sosfiltfilt(sos, u)[start:]``, bit for bit, its steps
+    written out (odd extension, forward pass from rest at the first value, backward pass from
+    rest at the last) so that the backward pass stops at ``start``: a recursive filter's
+    output at a sample depends only on what it has seen, and what is scored starts there.
+    """
+    from scipy import signal  # on first use: see the module's note
+
+    edge = zero_phase_padding(sos)
+    if u.size <= edge:
+        raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")
+    ext = np.concatenate((2 * u[0] - u[edge:0:-1], u, 2 * u[-1] - u[-2 : -(edge + 2) : -1]))
+    zi = steady_state(sos)
+    forward, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
+    # Backward from the extension's end down to sample ``start`` (at ``start + edge`` in ext).
+    backward, _ = signal.sosfilt(sos, forward[: start + edge - 1 : -1], zi=zi * forward[-1])
+    return backward[edge:][::-1]

@@ -11,13 +11,16 @@ reports is the union of their parts; adding a metric is adding a consumer.
 
 from __future__ import annotations
 
+import math
+from collections import OrderedDict
 from collections.abc import Callable, Sequence
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
 
-from ..analysis.metrics import WindowStats
+from ..analysis.metrics import EVERYTHING, WindowStats
 from ..kernel import _core
 from ..kernel import layout as L
 from ..kernel.inputs import check_finite, kernel_inputs
@@ -65,12 +68,13 @@ def running_integral(carry: float, increments: np.ndarray) -> tuple[np.ndarray, 
     return out, float(out[-1] + increments[-1])
 
 
-def carousel_rates(p: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """The virtual carousel's rate (rad/s) at the sample starts ``t``, as the kernel has it:
-    constant, then a cosine fade to 0 at its end (docs/kernel.md)."""
+def carousel_rates(p: np.ndarray, k0: int, n: int, dt: float) -> np.ndarray:
+    """The virtual carousel's rate (rad/s) at the starts of samples k0 .. k0 + n - 1, as the
+    kernel has it: constant, then a cosine fade to 0 at its end (docs/kernel.md)."""
     rate, end, fade = p[L.P_CAROUSEL], p[L.P_CAROUSEL_END], p[L.P_CAROUSEL_FADE]
     if rate == 0.0:
-        return np.zeros(t.size)
+        return np.zeros(n)
+    t = (k0 + np.arange(n)) * dt
     left = np.clip(end - t, 0.0, None)
     fading = rate * 0.5 * (1.0 - np.cos(np.pi * left / max(fade, 1e-300)))
     return np.where(t >= end, 0.0, np.where(left >= fade, rate, fading))
@@ -87,6 +91,52 @@ def sampled_truth(
     per_sample = inc[: done * sub].reshape(done, sub).sum(axis=1) if sub > 1 else inc[:done]
     truth, carry = running_integral(carry, per_sample[:done])
     return om[: 2 * done * sub : 2 * sub], truth, carry
+
+
+class ChunkSignals:
+    """The exogenous signals of samples k0 .. k0 + n - 1 (the kernel's ``exo``) and the truth
+    they give, read-only: shared by every run of the same signals in this process.
+
+    A Monte Carlo over seeds, or a grid over gains, repeats the same rate profile and
+    excitation run after run: sampling them at every RK4 half-step and integrating the true
+    angle cost more than any consumer of a chunk, so each is done once (``chunk_signals``).
+    """
+
+    def __init__(self, exo: np.ndarray) -> None:
+        exo.setflags(write=False)
+        self.exo = exo
+        self._truths: dict[tuple, tuple[np.ndarray, np.ndarray, float]] = {}
+
+    def truth(self, done: int, sub: int, dt: float, carry: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """``sampled_truth`` of these signals, computed once for each (done, carry)."""
+        key = (done, sub, dt, carry)
+        if key not in self._truths:
+            omega, truth, end = sampled_truth(self.exo, done, sub, dt, carry)
+            omega = np.ascontiguousarray(omega)
+            for a in (omega, truth):
+                a.setflags(write=False)
+            self._truths[key] = (omega, truth, end)
+        return self._truths[key]
+
+
+# How many chunks' signals a process keeps (each ~6.5 MB at 100 k samples): a run's chunks
+# and those of another profile interleaved with it in a batch.
+SHARED_CHUNKS = 4
+_SHARED: OrderedDict[str, ChunkSignals] = OrderedDict()
+
+
+def chunk_signals(sc: Scenario, k0: int, n: int) -> ChunkSignals:
+    """``exogenous(sc, k0, n)`` and its truth, computed once for every run of the same
+    signals (rate profile, excitation, sample rate, sub-steps, length) in this process."""
+    sim = sc.simulation
+    key = repr((sc.rate, sc.excitation, sim.sample_rate, sim.substeps, sim.duration, k0, n))
+    signals = _SHARED.pop(key, None)
+    if signals is None:
+        signals = ChunkSignals(exogenous(sc, k0, n))
+    _SHARED[key] = signals  # most recent last
+    while len(_SHARED) > SHARED_CHUNKS:
+        _SHARED.popitem(last=False)
+    return signals
 
 
 def decimated(k0: int, n: int, every: int) -> slice:
@@ -185,6 +235,41 @@ class RunEnd:
         return self.status == L.STATUS_OK
 
 
+class ChunkBuffers:
+    """Where the kernel calls of a run (or of a batch) find their noise and write their trace:
+    arrays reused chunk after chunk.
+
+    A chunk's trace is 16 MB a run at 100 k samples, its noise 1.6 MB; written into fresh
+    memory every chunk (eight runs of a batch: 140 MB, beyond what malloc recycles), they
+    cost the page faults of the new pages on top of the work. The chunk loop hands each chunk
+    to its consumers before the next is drawn and stepped, and a consumer copies what it
+    keeps (``Consumer.add``), so one set of buffers serves the whole run. Without them
+    (``Kernel.advance(k0, n)`` called directly) every chunk gets new arrays.
+    """
+
+    def __init__(self) -> None:
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def take(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A C-ordered array of ``shape``: the same memory every call for ``name``."""
+        size = math.prod(shape)
+        flat = self._arrays.get(name)
+        if flat is None or flat.size < size:
+            flat = self._arrays[name] = np.empty(size)
+        return flat[:size].reshape(shape)
+
+
+def new_trace(buffers: ChunkBuffers | None, count: int, n: int, columns: int) -> np.ndarray:
+    """The (count, n, columns) array a kernel call writes its trace into, each run's [b].T
+    with its signals' rows contiguous: from ``buffers``, or new."""
+    return (buffers or ChunkBuffers()).take("trace", (count, columns, n)).transpose(0, 2, 1)
+
+
+def new_noise(buffers: ChunkBuffers | None, count: int, n: int) -> np.ndarray:
+    """The (count, n, 2) array the runs' measurement noise is drawn into: from ``buffers``, or new."""
+    return (buffers or ChunkBuffers()).take("noise", (count, n, 2))
+
+
 class Kernel:
     """The kernel's inputs and carried state for one run, stepped a chunk at a time.
 
@@ -228,24 +313,26 @@ class Kernel:
         sub-steps."""
         return tuple(self.p[name].item() for name in STRUCTURE_FIELDS)
 
-    def advance(self, k0: int, n: int) -> Chunk:
-        """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk."""
-        ahead = self._ahead(k0, n, exogenous(self.sc, k0, n))
-        trace = np.empty((n, L.NT), order="F")  # so that trace.T has each signal contiguous
-        status, done, secs = self._step(self.p, ahead.exo, ahead.noise, self.state, self.gamma, trace, 1)
+    def advance(self, k0: int, n: int, buffers: ChunkBuffers | None = None) -> Chunk:
+        """Step samples k0 .. k0 + n - 1 (fewer if the run stops) and return them as a chunk
+        (its noise and trace in ``buffers``, overwritten by the next call, if given)."""
+        ahead = self._ahead(k0, n, chunk_signals(self.sc, k0, n), new_noise(buffers, 1, n)[0])
+        trace = new_trace(buffers, 1, n, L.NT)[0]  # trace.T has each signal contiguous
+        exo = ahead.signals.exo
+        status, done, secs = self._step(self.p, exo, ahead.noise, self.state, self.gamma, trace, 1)
         self.seconds += secs
         return self._chunk(ahead, status, done, trace)
 
-    def _ahead(self, k0: int, n: int, exo: np.ndarray) -> _Ahead:
-        """The true plant put into the record, and the inputs drawn, for samples k0 .. k0 + n - 1."""
+    def _ahead(self, k0: int, n: int, signals: ChunkSignals, noise: np.ndarray) -> _Ahead:
+        """The true plant put into the record, and the inputs drawn (the noise into ``noise``,
+        (n, 2)), for samples k0 .. k0 + n - 1."""
         true_phys = self.true_parameters(k0)
         self.p[TRUE_PARAMETER_ENTRIES] = tuple(true_phys[k] for k in PARAMETERS)  # fields of a record
-        noise = draw_noise(self.rng, self.sc.noise.per_sample(self.sc.simulation.sample_rate), n)
+        draw_noise(self.rng, self.sc.noise.per_sample(self.sc.simulation.sample_rate), n, out=noise)
         # The carousel's rate as the kernel will apply it (the start-up fit may re-program it
         # for the next chunks, to park the orbit).
-        dt = 1.0 / self.sc.simulation.sample_rate
-        turning = carousel_rates(self.p, (k0 + np.arange(n)) * dt)
-        return _Ahead(k0, true_phys, exo, noise, turning, float(self.state[L.S_NRESET]))
+        turning = carousel_rates(self.p, k0, n, 1.0 / self.sc.simulation.sample_rate)
+        return _Ahead(k0, true_phys, signals, noise, turning, float(self.state[L.S_NRESET]))
 
     def _chunk(self, ahead: _Ahead, status: int, done: int, trace: np.ndarray) -> Chunk:
         """The chunk of what the kernel did with ``ahead`` (``trace``: samples x signals)."""
@@ -253,7 +340,7 @@ class Kernel:
         # The kernel keeps only the last reset of the chunk.
         resets = self.state[L.S_NRESET] > ahead.resets_before
         reset_at = float(self.state[L.S_TRESET]) if resets else None
-        omega, truth, self.truth_angle = sampled_truth(ahead.exo, done, sub, dt, self.truth_angle)
+        omega, truth, self.truth_angle = ahead.signals.truth(done, sub, dt, self.truth_angle)
         return Chunk(
             ahead.k0,
             trace[:done].T,
@@ -272,35 +359,38 @@ class _Ahead:
 
     k0: int
     true_phys: dict[str, float]
-    exo: np.ndarray
+    signals: ChunkSignals
     noise: np.ndarray
     turning: np.ndarray
     resets_before: float
 
 
-def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
+def advance_together(
+    kernels: Sequence[Kernel], k0: int, n: int, buffers: ChunkBuffers | None = None
+) -> list[Chunk]:
     """Step samples k0 .. k0 + n - 1 of several runs of one structure in one kernel call
     (``_core.simulate_batch``, or ``_core.simulate_ekf_batch`` for the EKF observer), each as
-    ``Kernel.advance`` would alone, bit for bit.
+    ``Kernel.advance`` would alone, bit for bit (their noise and traces in ``buffers``, if given).
 
-    Runs of the same rate profile and excitation share one ``exo`` array (a Monte Carlo over
-    seeds computes it once). One run is advanced on its own.
+    Runs of the same rate profile and excitation share one ``exo`` array (``chunk_signals``).
+    One run is advanced on its own.
     """
     if len(kernels) == 1:
-        return [k.advance(k0, n) for k in kernels]
-    shared: dict[str, np.ndarray] = {}
-    ahead = [k._ahead(k0, n, _shared_exogenous(shared, k.sc, k0, n)) for k in kernels]
+        return [kernels[0].advance(k0, n, buffers)]
     count = len(kernels)
+    noise = new_noise(buffers, count, n)
+    ahead = [k._ahead(k0, n, chunk_signals(k.sc, k0, n), noise[b]) for b, k in enumerate(kernels)]
     p = np.empty(count, dtype=L.PARAMS_DTYPE)
     for b, k in enumerate(kernels):
         p[b] = k.p
-    exo = np.broadcast_to(ahead[0].exo, (count, *ahead[0].exo.shape)) if len(shared) == 1 else None
-    if exo is None:
-        exo = np.stack([a.exo for a in ahead])
-    noise = np.stack([a.noise for a in ahead])
+    first = ahead[0].signals.exo
+    if all(a.signals.exo is first for a in ahead):
+        exo = np.broadcast_to(first, (count, *first.shape))
+    else:
+        exo = np.stack([a.signals.exo for a in ahead])
     state = np.stack([k.state for k in kernels])
     gamma = np.stack([k.gamma for k in kernels])
-    trace = np.empty((count, L.NT, n)).transpose(0, 2, 1)  # each run's trace.T has rows contiguous
+    trace = new_trace(buffers, count, n, L.NT)
     status, done, secs = kernels[0]._batch_step(p, exo, noise, state, gamma, trace, 1)
     chunks = []
     for b, k in enumerate(kernels):
@@ -309,15 +399,6 @@ def advance_together(kernels: Sequence[Kernel], k0: int, n: int) -> list[Chunk]:
         k.seconds += secs / count
         chunks.append(k._chunk(ahead[b], int(status[b]), int(done[b]), trace[b]))
     return chunks
-
-
-def _shared_exogenous(shared: dict[str, np.ndarray], sc: Scenario, k0: int, n: int) -> np.ndarray:
-    """``exogenous(sc, k0, n)``, computed once for every scenario of the same signals."""
-    sim = sc.simulation
-    key = repr((sc.rate, sc.excitation, sim.sample_rate, sim.substeps, sim.duration))
-    if key not in shared:
-        shared[key] = exogenous(sc, k0, n)
-    return shared[key]
 
 
 class RunContext:
@@ -336,10 +417,11 @@ class RunContext:
             )
         self.breaks = set(_parameter_changes(sc, self.n_total))
 
-    def window(self, key: str) -> WindowStats:
-        """Statistics over the metrics window ``metrics.<key>``, which must hold a sample of the run."""
+    def window(self, key: str, keep: AbstractSet[str] = EVERYTHING) -> WindowStats:
+        """Statistics over the metrics window ``metrics.<key>``, which must hold a sample of the
+        run, accumulating what ``keep`` says (``WindowStats``)."""
         t0, t1 = getattr(self.scenario.metrics, key)
-        stats = WindowStats(t0, t1, self.fs)
+        stats = WindowStats(t0, t1, self.fs, keep)
         if max(stats.i0, 0) > min(stats.i1, self.n_total - 1):
             raise ScenarioError(
                 f"metrics.{key}: [{t0:g}, {t1:g}] s holds no sample of the run "
@@ -376,7 +458,8 @@ class Consumer(Protocol):
         """Called once before the first chunk; may check the scenario (ScenarioError)."""
 
     def add(self, chunk: Chunk) -> None:
-        """Called with every chunk, in order."""
+        """Called with every chunk, in order. The chunk's trace is overwritten by the next
+        chunk's (``ChunkBuffers``): a consumer copies what it keeps."""
 
     def finish(self, end: RunEnd) -> Part:
         """Called once after the last chunk; returns this consumer's part of the result."""
@@ -417,11 +500,11 @@ def drive_together(
     ends = sorted(first.breaks | {n_total})
     steps, status = [0] * len(contexts), [L.STATUS_OK] * len(contexts)
     going = list(range(len(contexts)))
-    k0 = 0
+    buffers, k0 = ChunkBuffers(), 0
     while k0 < n_total and going:
         # A chunk ends at the next parameter change, so events hit their exact sample.
         n = min(sim.chunk_steps, n_total - k0, next(c for c in ends if c > k0) - k0)
-        chunks = advance_together([contexts[i].kernel for i in going], k0, n)
+        chunks = advance_together([contexts[i].kernel for i in going], k0, n, buffers)
         for i, chunk in zip(going, chunks):
             for consumer in consumers[i]:
                 consumer.add(chunk)

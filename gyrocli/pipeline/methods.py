@@ -21,11 +21,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..analysis.metrics import WindowStats, finite_or_none
+from ..analysis.metrics import POWER, WindowStats, finite_or_none
 from ..kernel import _methods
 from ..kernel import methods_inputs as M
 from ..scenario import PARAMETERS, Scenario
-from .chunks import Chunk, Consumer, Kernel, Part, RunContext, RunEnd, drive, sampled_truth
+from .chunks import (
+    Chunk,
+    ChunkBuffers,
+    Consumer,
+    Kernel,
+    Part,
+    RunContext,
+    RunEnd,
+    chunk_signals,
+    drive,
+    new_trace,
+)
 from .consumers import AllanErrors, AngleErrors, AngleReadout, ZeroPhaseReference, _relative
 from .method_calibration import calibrate
 from .signals import draw_noise, exogenous, noise_stream
@@ -152,17 +163,18 @@ class MethodKernel(Kernel):
         self.known, self.loops_on, self.carrier = known, True, known.carrier
         M.start_trim(self.state, known)
 
-    def advance(self, k0: int, n: int) -> MethodChunk:
+    def advance(self, k0: int, n: int, buffers: ChunkBuffers | None = None) -> MethodChunk:
         sc, sub = self.sc, self.sc.simulation.substeps
         dt = 1.0 / sc.simulation.sample_rate
         true_phys = self.true_parameters(k0)
         plant = M.plant_record(sc, true_phys)
         params = M.method_params(sc, self.known, self.loops_on)
-        exo = exogenous(sc, k0, n)
-        trace = np.empty((n, M.NT), order="F")  # so that trace.T has each signal contiguous
-        status, done, secs = _methods.simulate(plant, params, exo, self.noise.draw(n), self.state, trace)
+        signals = chunk_signals(sc, k0, n)
+        trace = new_trace(buffers, 1, n, M.NT)[0]  # trace.T has each signal contiguous
+        noise = self.noise.draw(n)
+        status, done, secs = _methods.simulate(plant, params, signals.exo, noise, self.state, trace)
         self.seconds += secs
-        omega_true, truth, self.truth_angle = sampled_truth(exo, done, sub, dt, self.truth_angle)
+        omega_true, truth, self.truth_angle = signals.truth(done, sub, dt, self.truth_angle)
         return MethodChunk(
             k0,
             trace[:done].T,
@@ -231,8 +243,8 @@ class LoopErrors:
 
     def start(self, context: RunContext) -> None:
         self.e0 = context.scenario.plant.orbit.semi_major**2
-        self.amplitude = context.window("angle_window")
-        self.quadrature = context.window("angle_window")
+        self.amplitude = context.window("angle_window", {POWER})
+        self.quadrature = context.window("angle_window", {POWER})
 
     def add(self, chunk: Chunk) -> None:
         self.amplitude.add(chunk.k0, chunk.signal("e2") / self.e0 - 1.0)
@@ -278,7 +290,7 @@ class HeldParameterErrors:
             return
         for name, value in self.held(chunk).items():
             if name not in self.params:
-                self.params[name] = self.context.window("param_window")
+                self.params[name] = self.context.window("param_window", {POWER})
             error = _relative(np.broadcast_to(value, (chunk.n,)).astype(float), chunk.true_parameters[name])
             self.params[name].add(chunk.k0, error)
 
