@@ -18,7 +18,6 @@ The local pool keeps its promises when things go wrong:
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import signal
 import sys
@@ -30,12 +29,10 @@ from contextlib import ExitStack, contextmanager
 from typing import Any
 
 from ..scenario import ScenarioError, build_scenario
+from .server import SERVER_ENVIRONMENT, context, environ
 
 MAX_POOL_RESTARTS = 3
 NOT_RUN = "not-run"
-# One run per process at a time: the parallelism is the processes, so the libraries' own
-# threads are held to one, as Dask's workers do (also for the same round-off everywhere).
-SINGLE_THREADED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 PR_SET_PDEATHSIG = 1
 
 Runner = Callable[[list[dict]], Iterator[dict]]
@@ -178,20 +175,6 @@ def _check_parent(pid: int) -> None:
         raise SweepGone(f"the sweep (pid {pid}) has exited")
 
 
-@contextmanager
-def _environ(values: dict[str, str]) -> Iterator[None]:
-    saved = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for key, value in saved.items():
-            if value is None:
-                os.environ.pop(key, None)
-            else:
-                os.environ[key] = value
-
-
 def _worker_init(parent: int) -> None:
     """In each worker: leave Ctrl-C to the parent, and die with the sweep."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -212,20 +195,6 @@ def _watch_parent(parent: int, every_s: float = 0.5) -> None:
     while pid_alive(parent):
         time.sleep(every_s)
     os._exit(1)
-
-
-def _context():
-    if "forkserver" in multiprocessing.get_all_start_methods():
-        # Workers fork from a server, not from this (multi-threaded: the progress bar)
-        # process. The server starts inside SINGLE_THREADED and imports the package once,
-        # so every worker starts in milliseconds with single-threaded numpy. It exits when
-        # this process does (its pipe to us closes), and its workers with it.
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(
-            ["gyrocli.batch.execute", "gyrocli.pipeline.simulate", "gyrocli.storage.runfile", "scipy.signal"]
-        )
-        return ctx
-    return multiprocessing.get_context("spawn")
 
 
 def process_pool(tasks: list[dict], workers: int, batch: int = 1) -> Iterator[dict]:
@@ -251,14 +220,10 @@ def _one_pool(tasks: list[dict], workers: int, batch: int, broken: list[dict]) -
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    # The server is started as `python -c ...`, which would put the current folder first on
-    # its sys.path (Python 3.11's forkserver ignores the parent's): run from a source checkout,
-    # it would import the uncompiled source tree instead of the installed package.
-    env = {**SINGLE_THREADED, "PYTHONSAFEPATH": "1"}
-    with _environ(env):  # inherited by the server or the processes started here
+    with environ(SERVER_ENVIRONMENT):  # inherited by the server or the processes started here
         pool = ProcessPoolExecutor(
             max_workers=min(workers, len(tasks)),
-            mp_context=_context(),
+            mp_context=context(),
             initializer=_worker_init,
             initargs=(os.getpid(),),
         )

@@ -33,7 +33,6 @@ from ..storage.atomic import OutputError, check_folder, clean_stale_temps, make_
 from ..storage.provenance import provenance
 from .execute import (
     NOT_RUN,
-    SINGLE_THREADED,
     execute,
     execute_batch,
     executor_name,
@@ -63,6 +62,7 @@ from .results import (
     write_complete,
     write_summary,
 )
+from .server import SINGLE_THREADED
 from .spec import (
     DRAW_STREAM,
     MAX_SEED,
