@@ -551,6 +551,32 @@ cdef inline void save_run(const double* X, const double* G, int w, double* state
         gamma[i] = G[i * w]
 
 
+cdef Batch batch_of(const Params[::1] par, const double[:, :, :] exo, const double[:, :, :] noise,
+                    double[:, ::1] state, double[:, ::1] gamma, double[:, :, :] trace, bint record,
+                    int decimate, int[::1] status, Py_ssize_t[::1] steps):
+    # A batch's pointers and strides, from its arrays (checked by the caller); gamma is the
+    # EKF's covariances for simulate_ekf_batch.
+    cdef Batch B
+    B.par = &par[0]
+    B.exo = &exo[0, 0, 0]
+    B.exo_run = exo.strides[0] // sizeof(double)
+    B.exo_row = exo.strides[1] // sizeof(double)
+    B.noise = &noise[0, 0, 0]
+    B.noise_run = noise.strides[0] // sizeof(double)
+    B.noise_row = noise.strides[1] // sizeof(double)
+    B.state = &state[0, 0]
+    B.gamma = &gamma[0, 0]
+    B.trace = &trace[0, 0, 0] if record else NULL
+    B.trace_run = trace.strides[0] // sizeof(double)
+    B.trace_row = trace.strides[1] // sizeof(double)
+    B.trace_col = trace.strides[2] // sizeof(double)
+    B.n = noise.shape[1]
+    B.decimate = decimate
+    B.status = &status[0]
+    B.steps = &steps[0]
+    return B
+
+
 cdef bint check_inputs(int sub, const double[:, :] exo, const double[:, :] noise,
                        double[:, :] trace, int decimate) except -1:
     # The shapes every entry point needs, of one run; returns whether a trace is recorded.
@@ -572,7 +598,7 @@ cdef inline double now() noexcept nogil:
 
 
 # The widest block simulate_batch uses unless told: on the reference machine blocks of 4 (one
-# AVX2 register an entry) step a run 2.4-3x faster than one at a time, blocks of 8 (two
+# AVX2 register an entry) step a run about 3x faster than one at a time, blocks of 8 (two
 # registers an entry, and more than the registers hold) only 1.2-1.5x (docs/performance.md;
 # measure yours with python benchmarks/bench_sweep.py --kernel-only).
 DEFAULT_BLOCK = 4
@@ -616,24 +642,7 @@ def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
     steps = np.zeros(nb, dtype=np.intp)
     cdef int[::1] status_v = status
     cdef Py_ssize_t[::1] steps_v = steps
-    cdef Batch B
-    B.par = &par[0]
-    B.exo = &exo[0, 0, 0]
-    B.exo_run = exo.strides[0] // sizeof(double)
-    B.exo_row = exo.strides[1] // sizeof(double)
-    B.noise = &noise[0, 0, 0]
-    B.noise_run = noise.strides[0] // sizeof(double)
-    B.noise_row = noise.strides[1] // sizeof(double)
-    B.state = &state[0, 0]
-    B.gamma = &gamma[0, 0]
-    B.trace = &trace[0, 0, 0] if record else NULL
-    B.trace_run = trace.strides[0] // sizeof(double)
-    B.trace_row = trace.strides[1] // sizeof(double)
-    B.trace_col = trace.strides[2] // sizeof(double)
-    B.n = n
-    B.decimate = decimate
-    B.status = &status_v[0]
-    B.steps = &steps_v[0]
+    cdef Batch B = batch_of(par, exo, noise, state, gamma, trace, record, decimate, status_v, steps_v)
     # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
     cdef double* ws = NULL
     if posix_memalign(<void**>&ws, 64, BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:
@@ -909,24 +918,7 @@ def simulate_ekf_batch(p, const double[:, :, :] exo, const double[:, :, :] noise
     steps = np.zeros(nb, dtype=np.intp)
     cdef int[::1] status_v = status
     cdef Py_ssize_t[::1] steps_v = steps
-    cdef Batch B
-    B.par = &par[0]
-    B.exo = &exo[0, 0, 0]
-    B.exo_run = exo.strides[0] // sizeof(double)
-    B.exo_row = exo.strides[1] // sizeof(double)
-    B.noise = &noise[0, 0, 0]
-    B.noise_run = noise.strides[0] // sizeof(double)
-    B.noise_row = noise.strides[1] // sizeof(double)
-    B.state = &state[0, 0]
-    B.gamma = &cov[0, 0]  # the covariances, n * n a run
-    B.trace = &trace[0, 0, 0] if record else NULL
-    B.trace_run = trace.strides[0] // sizeof(double)
-    B.trace_row = trace.strides[1] // sizeof(double)
-    B.trace_col = trace.strides[2] // sizeof(double)
-    B.n = n
-    B.decimate = decimate
-    B.status = &status_v[0]
-    B.steps = &steps_v[0]
+    cdef Batch B = batch_of(par, exo, noise, state, cov, trace, record, decimate, status_v, steps_v)
     # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
     cdef double* ws = NULL
     if posix_memalign(<void**>&ws, 64, EKF_BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:

@@ -232,40 +232,13 @@ LANES_ATTR void FN(ekf_rk4_)(const Uniform* U, int n, const double* Qd, double* 
         X[m] = X[m] + h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m]);
 }
 
-/* Each run's status after a sample (contract.h's STATUS_*): NONFINITE when an entry of its
- * state or of C's diagonal is not finite (x * 0 is NaN exactly then, and a sum with a NaN is
- * NaN; four sums, so that none waits long for another), else RUNAWAY when the plant's or the
- * estimated position leaves the runaway bound. */
+/* Each run's status after a sample (contract.h's STATUS_*): its state and C's diagonal
+ * finite, its positions within the runaway bound (lanes_step.h's verdict). */
 LANES_ATTR void FN(ekf_check_)(int n, const double* Qd, const double* Xd, const double* Cd,
                                int* status)
 {
-    const V* restrict X = (const V*)Xd;
-    const V* restrict C = (const V*)Cd;
-    const V zero = {0};
-    V bad0 = zero, bad1 = zero, bad2 = zero, bad3 = zero, bad LINE;
-    const double* sum = (const double*)&bad;
-    const double* lim = Qd + Q_RUNAWAY * LW;
-    int i, b;
-    for (i = 0; i + 3 < NS; i += 4) {
-        bad0 = bad0 + X[i] * 0.0;
-        bad1 = bad1 + X[i + 1] * 0.0;
-        bad2 = bad2 + X[i + 2] * 0.0;
-        bad3 = bad3 + X[i + 3] * 0.0;
-    }
-    for (; i < NS; i++)
-        bad0 = bad0 + X[i] * 0.0;
-    for (i = 0; i < n; i++)
-        bad1 = bad1 + C[(NE + 1) * i] * 0.0;
-    bad = (bad0 + bad1) + (bad2 + bad3);
-    for (b = 0; b < LW; b++) {
-        if (sum[b] != sum[b])
-            status[b] = STATUS_NONFINITE;
-        else if (fabs(Xd[b]) > lim[b] || fabs(Xd[LW + b]) > lim[b]
-                 || fabs(Xd[4 * LW + b]) > lim[b] || fabs(Xd[5 * LW + b]) > lim[b])
-            status[b] = STATUS_RUNAWAY;
-        else
-            status[b] = STATUS_OK;
-    }
+    V nan = FN(lanes_nan_sum_)((const V*)Xd, NS, 1) + FN(lanes_nan_sum_)((const V*)Cd, n, NE + 1);
+    FN(lanes_verdict_)(nan, Xd, Qd + Q_RUNAWAY * LW, status);
 }
 
 #undef V

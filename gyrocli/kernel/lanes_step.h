@@ -291,31 +291,34 @@ LANES_ATTR void FN(lanes_gamma_)(const Uniform* U, const double* Qd, const doubl
     }
 }
 
-/* Each run's status after a sample (contract.h's STATUS_*): NONFINITE when an entry of its
- * state or of Gamma's diagonal is not finite (x * 0 is NaN exactly then, and a sum with a NaN
- * is NaN: the test of every entry, as a few vector operations), else RUNAWAY when the plant's
- * or the estimated position leaves the runaway bound. */
-LANES_ATTR void FN(lanes_check_)(const double* Qd, const double* Xd, const double* Gd,
-                                 int* status)
+/* The sum of n entries of a block, stride apart, each times 0: NaN in a lane exactly when one
+ * of its entries is not finite (x * 0 is NaN exactly then, and a sum with a NaN is NaN, in any
+ * order). Four sums, so that none waits long for another. */
+ALWAYS V FN(lanes_nan_sum_)(const V* restrict X, int n, int stride)
 {
-    const V* restrict X = (const V*)Xd;
-    const V* restrict G = (const V*)Gd;
     const V zero = {0};
-    V bad0 = zero, bad1 = zero;
-    const double* bad = (const double*)&bad0;
-    const double* lim = Qd + Q_RUNAWAY * LW;
-    int i, b;
-    for (i = 0; i + 1 < NS; i += 2) {
-        bad0 = bad0 + X[i] * 0.0;
-        bad1 = bad1 + X[i + 1] * 0.0;
+    V bad0 = zero, bad1 = zero, bad2 = zero, bad3 = zero;
+    int i;
+    for (i = 0; i + 3 < n; i += 4) {
+        bad0 = bad0 + X[i * stride] * 0.0;
+        bad1 = bad1 + X[(i + 1) * stride] * 0.0;
+        bad2 = bad2 + X[(i + 2) * stride] * 0.0;
+        bad3 = bad3 + X[(i + 3) * stride] * 0.0;
     }
-    if (NS % 2)
-        bad0 = bad0 + X[NS - 1] * 0.0;
-    for (i = 0; i < 8; i++)
-        bad1 = bad1 + G[9 * i] * 0.0;
-    bad0 = bad0 + bad1;
+    for (; i < n; i++)
+        bad0 = bad0 + X[i * stride] * 0.0;
+    return (bad0 + bad1) + (bad2 + bad3);
+}
+
+/* Each run's status after a sample (contract.h's STATUS_*), from the NaN sum of what must be
+ * finite: NONFINITE, else RUNAWAY when the plant's or the estimated position leaves the
+ * runaway bound lim, else OK. Shared with the EKF's check. */
+ALWAYS void FN(lanes_verdict_)(V nan, const double* Xd, const double* lim, int* status)
+{
+    const double* sum = (const double*)&nan;
+    int b;
     for (b = 0; b < LW; b++) {
-        if (bad[b] != bad[b])
+        if (sum[b] != sum[b])
             status[b] = STATUS_NONFINITE;
         else if (fabs(Xd[b]) > lim[b] || fabs(Xd[LW + b]) > lim[b]
                  || fabs(Xd[4 * LW + b]) > lim[b] || fabs(Xd[5 * LW + b]) > lim[b])
@@ -323,6 +326,15 @@ LANES_ATTR void FN(lanes_check_)(const double* Qd, const double* Xd, const doubl
         else
             status[b] = STATUS_OK;
     }
+}
+
+/* Each run's status after a sample: its state and Gamma's diagonal finite, its positions
+ * within the runaway bound. */
+LANES_ATTR void FN(lanes_check_)(const double* Qd, const double* Xd, const double* Gd,
+                                 int* status)
+{
+    V nan = FN(lanes_nan_sum_)((const V*)Xd, NS, 1) + FN(lanes_nan_sum_)((const V*)Gd, 8, 9);
+    FN(lanes_verdict_)(nan, Xd, Qd + Q_RUNAWAY * LW, status);
 }
 
 #undef V
