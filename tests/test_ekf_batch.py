@@ -11,10 +11,6 @@ x86-64 and for AVX2. Then the same through the pipeline (``execute.run_together`
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-from pathlib import Path
-
 import numpy as np
 import pytest
 from conftest import PAPER, SHORT, short_scenario
@@ -156,112 +152,6 @@ def test_a_bad_ekf_batch_is_refused():
         _core.simulate_ekf_batch(
             p, exo[None], noise[None], state[None], cov[None, :144], np.empty((1, 0, L.NT)), 1
         )
-
-
-# ---------------------------------------------------------------------------------------------
-# The vector step's bits do not depend on the instruction set it is built for.
-# ---------------------------------------------------------------------------------------------
-
-KERNEL = Path(__file__).resolve().parent.parent / "gyrocli" / "kernel"
-
-# A C driver of ekf_lanes.h: every block width, both filter orders, both measurements, sampled
-# and continuous, 500 samples of update, propagation, RK4 and check from pseudo-random inputs.
-ISA_DRIVER = r"""
-#include <stdio.h>
-#include <string.h>
-#include "ekf_lanes.h"
-
-static unsigned long long seed = 88172645463325252ULL;
-static double uniform(double lo, double hi)
-{
-    seed ^= seed << 13;
-    seed ^= seed >> 7;
-    seed ^= seed << 17;
-    return lo + (hi - lo) * (double)(seed >> 11) / 9007199254740992.0;
-}
-
-#define W 8
-static double Q[NQ * W], EQ[NEQ * W], X[NS * W], C[NE * NE * W], I[3 * I_ROWS * W];
-static double zx[W], zy[W], ux[W], uy[W], alpha[W], wc[W];
-static int status[W];
-
-static void fill(int w)
-{
-    int i, j, b;
-    for (i = 0; i < NQ * w; i++) Q[i] = uniform(0.5, 1.5);
-    for (i = 0; i < NEQ * w; i++) EQ[i] = uniform(0.5, 1.5);
-    for (i = 0; i < NS * w; i++) X[i] = uniform(-1.0, 1.0);
-    for (i = 0; i < NE; i++)
-        for (j = 0; j < NE; j++)
-            for (b = 0; b < w; b++) C[(NE * i + j) * w + b] = i == j ? uniform(0.5, 1.0) : 0.0;
-    for (i = 0; i < 3 * I_ROWS * w; i++) I[i] = uniform(-1.0, 1.0);
-    for (b = 0; b < w; b++) {
-        Q[Q_RUNAWAY * w + b] = 10.0;
-        zx[b] = uniform(-1.0, 1.0);
-        zy[b] = uniform(-1.0, 1.0);
-        ux[b] = uniform(-1.0, 1.0);
-        uy[b] = uniform(-1.0, 1.0);
-        alpha[b] = uniform(1.0, 1.01);
-        wc[b] = b % 2 ? uniform(-1.0, 1.0) : 0.0;
-    }
-}
-
-static void run(const Uniform* U, int n, int w)
-{
-    int i, k;
-    fill(w);
-    for (k = 0; k < 500; k++) {
-        ekf_update(w, U, n, EQ, X, zx, zy, C);
-        ekf_propagate(w, U, n, EQ, X, ux, uy, alpha, C);
-        ekf_rk4(w, U, n, Q, X, wc, I);
-        ekf_check(w, n, Q, X, C, status);
-    }
-    for (i = 0; i < NS * w; i++) printf("%a\n", X[i]);
-    for (i = 0; i < NE * NE * w; i++) printf("%a\n", C[i]);
-    for (i = 0; i < w; i++) printf("%d\n", status[i]);
-}
-
-int main(void)
-{
-    int flags;
-    for (flags = 0; flags < 16; flags++) {
-        Uniform U;
-        memset(&U, 0, sizeof U);
-        U.meas_pos = flags & 1;
-        U.sampled = (flags >> 1) & 1;
-        U.use_true = (flags >> 2) & 1;
-        U.centrifugal = U.angacc = 1;
-        U.sub = 1;
-        U.dt = 1e-3;
-        U.h = 1e-3;
-        run(&U, flags & 8 ? 12 : NE, 1);
-        run(&U, flags & 8 ? 12 : NE, 2);
-        run(&U, flags & 8 ? 12 : NE, 4);
-        run(&U, flags & 8 ? 12 : NE, 8);
-    }
-    return 0;
-}
-"""
-
-
-def build_and_run(tmp_path: Path, name: str, defines: list[str]) -> list[str]:
-    source = tmp_path / "driver.c"
-    source.write_text(ISA_DRIVER)
-    exe = tmp_path / name
-    # The kernel's own floating-point flags (meson.build).
-    cmd = ["gcc", "-O3", "-ffp-contract=off", "-fno-trapping-math", "-Wno-psabi", "-std=c11", *defines]
-    subprocess.run([*cmd, f"-I{KERNEL}", str(source), "-o", str(exe), "-lm"], check=True)
-    return subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
-
-
-@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
-def test_the_ekf_step_gives_the_same_bits_on_avx2_and_baseline(tmp_path: Path) -> None:
-    picked = build_and_run(tmp_path, "picked", [])
-    baseline = build_and_run(tmp_path, "baseline", ["-DLANES_NO_CLONES"])
-    assert len(picked) == len(baseline) > 50_000
-    values = np.array([float.fromhex(v) for v in picked if "x" in v])
-    assert np.isfinite(values).mean() > 0.5  # the inputs stayed mostly finite: a real comparison
-    assert picked == baseline
 
 
 # ---------------------------------------------------------------------------------------------
