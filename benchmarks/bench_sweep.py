@@ -22,8 +22,8 @@
    per task and the largest batch): each run is :func:`gyrocli.batch.execute.execute` (or its
    share of ``execute_batch``) in a worker process; the overhead is its time minus the
    kernel's own ``kernel_seconds``, relative to the kernel.
-3. Throughput of local processes, 1 and 2 workers, one run per task (today's path):
-   ``run_sweep`` over ``--runs`` seeds. "steady" counts the runs after the first wave over the
+3. Throughput of local processes, 1 and 2 workers, in ``run_sweep``'s default batches of 8
+   runs a task, over ``--runs`` seeds. "steady" counts the runs after the first wave over the
    time they took (no pool start-up); "end to end" includes start-up. Scaling efficiency =
    rate(2) / (2 rate(1)). Then 1 worker with the runs sent ``--batches`` at a time
    (``run_sweep(batch=...)``: simulated in lockstep), end to end, against one at a time.
