@@ -551,6 +551,31 @@ cdef inline void save_run(const double* X, const double* G, int w, double* state
         gamma[i] = G[i * w]
 
 
+cdef int check_batch(const Params[::1] par, const double[:, :, :] exo, const double[:, :, :] noise,
+                     double[:, ::1] state, double[:, ::1] gamma, double[:, :, :] trace, str name,
+                     Py_ssize_t entries, bint ekf, int block) except -1:
+    # The shapes and the shared structure of a batch (simulate_batch; simulate_ekf_batch with
+    # ``ekf``, whose runs share the filter order too): gamma is ``name``, ``entries`` a run.
+    cdef Py_ssize_t nb = par.shape[0], b
+    cdef Uniform U = uniform_of(&par[0])
+    cdef Uniform Ub
+    if (exo.shape[0] != nb or noise.shape[0] != nb or state.shape[0] != nb or gamma.shape[0] != nb
+            or trace.shape[0] != nb):
+        raise ValueError(f"exo, noise, state, {name} and trace must hold {nb} runs")
+    if state.shape[1] != NS or gamma.shape[1] != entries:
+        raise ValueError(f"state must have {NS} entries and {name} {entries}")
+    if exo.strides[2] != sizeof(double) or noise.strides[2] != sizeof(double):
+        raise ValueError("the rows of exo and noise must be contiguous")
+    for b in range(nb):
+        Ub = uniform_of(&par[b])
+        if not same_structure(&U, &Ub) or (ekf and par[b].ekf_n != par[0].ekf_n):
+            what = "flags, dt, sub, ekf_n" if ekf else "flags, dt, sub"
+            raise ValueError(f"run {b} of the batch differs in structure ({what}) from run 0")
+    if block not in (1, 2, 4, 8):
+        raise ValueError(f"block must be 1, 2, 4 or 8, got {block}")
+    return 0
+
+
 cdef Batch batch_of(const Params[::1] par, const double[:, :, :] exo, const double[:, :, :] noise,
                     double[:, ::1] state, double[:, ::1] gamma, double[:, :, :] trace, bint record,
                     int decimate, int[::1] status, Py_ssize_t[::1] steps):
@@ -621,22 +646,9 @@ def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
     kernel time.
     """
     cdef const Params[::1] par = read_records(p, False)
-    cdef Py_ssize_t nb = par.shape[0], n = noise.shape[1], b
+    cdef Py_ssize_t nb = par.shape[0]
     cdef Uniform U = uniform_of(&par[0])
-    cdef Uniform Ub
-    if (exo.shape[0] != nb or noise.shape[0] != nb or state.shape[0] != nb or gamma.shape[0] != nb
-            or trace.shape[0] != nb):
-        raise ValueError(f"exo, noise, state, gamma and trace must hold {nb} runs")
-    if state.shape[1] != NS or gamma.shape[1] != NTHETA * NTHETA:
-        raise ValueError(f"state must have {NS} entries and gamma {NTHETA * NTHETA}")
-    if exo.strides[2] != sizeof(double) or noise.strides[2] != sizeof(double):
-        raise ValueError("the rows of exo and noise must be contiguous")
-    for b in range(nb):
-        Ub = uniform_of(&par[b])
-        if not same_structure(&U, &Ub):
-            raise ValueError(f"run {b} of the batch differs in structure (flags, dt, sub) from run 0")
-    if block not in (1, 2, 4, 8):
-        raise ValueError(f"block must be 1, 2, 4 or 8, got {block}")
+    check_batch(par, exo, noise, state, gamma, trace, "gamma", NTHETA * NTHETA, False, block)
     cdef bint record = check_inputs(U.sub, exo[0], noise[0], trace[0], decimate)
     status = np.zeros(nb, dtype=np.intc)
     steps = np.zeros(nb, dtype=np.intp)
@@ -893,26 +905,12 @@ def simulate_ekf_batch(p, const double[:, :, :] exo, const double[:, :, :] noise
     ``(status, steps, kernel_seconds)``: two arrays of B entries and the batch's kernel time.
     """
     cdef const Params[::1] par = read_records(p, False)
-    cdef Py_ssize_t nb = par.shape[0], n = noise.shape[1], b
+    cdef Py_ssize_t nb = par.shape[0]
     cdef Uniform U = uniform_of(&par[0])
-    cdef Uniform Ub
     cdef int order = par[0].ekf_n
     if order != 12 and order != NE:
         raise ValueError(f"the filter order ekf_n must be 12 or 13, got {order}")
-    if (exo.shape[0] != nb or noise.shape[0] != nb or state.shape[0] != nb or cov.shape[0] != nb
-            or trace.shape[0] != nb):
-        raise ValueError(f"exo, noise, state, cov and trace must hold {nb} runs")
-    if state.shape[1] != NS or cov.shape[1] != order * order:
-        raise ValueError(f"state must have {NS} entries and cov {order * order}")
-    if exo.strides[2] != sizeof(double) or noise.strides[2] != sizeof(double):
-        raise ValueError("the rows of exo and noise must be contiguous")
-    for b in range(nb):
-        Ub = uniform_of(&par[b])
-        if not same_structure(&U, &Ub) or par[b].ekf_n != order:
-            raise ValueError(
-                f"run {b} of the batch differs in structure (flags, dt, sub, ekf_n) from run 0")
-    if block not in (1, 2, 4, 8):
-        raise ValueError(f"block must be 1, 2, 4 or 8, got {block}")
+    check_batch(par, exo, noise, state, cov, trace, "cov", order * order, True, block)
     cdef bint record = check_inputs(U.sub, exo[0], noise[0], trace[0], decimate)
     status = np.zeros(nb, dtype=np.intc)
     steps = np.zeros(nb, dtype=np.intp)
