@@ -22,12 +22,10 @@ import pytest
 
 KERNEL = Path(__file__).resolve().parent.parent / "gyrocli" / "kernel"
 
-# A C driver of lanes.h: every block width, the structure flags, a thousand sub-steps with the
-# update of Gamma and the check, from pseudo-random inputs.
-DRIVER = r"""
+# What both drivers start with: the standard headers and a pseudo-random source.
+PRELUDE = r"""
 #include <stdio.h>
 #include <string.h>
-#include "lanes.h"
 
 /* A deterministic pseudo-random number in [lo, hi) (no libc rand: the same on every build). */
 static unsigned long long seed = 88172645463325252ULL;
@@ -38,6 +36,12 @@ static double uniform(double lo, double hi)
     seed ^= seed << 17;
     return lo + (hi - lo) * (double)(seed >> 11) / 9007199254740992.0;
 }
+"""
+
+# A C driver of lanes.h: every block width, the structure flags, a thousand sub-steps with the
+# update of Gamma and the check, from pseudo-random inputs.
+DRIVER = r"""
+#include "lanes.h"
 
 #define W 8
 static double Q[NQ * W], X[NS * W], G[NTHETA * NTHETA * W], I[3 * I_ROWS * W], N[2 * W];
@@ -106,18 +110,7 @@ int main(void)
 # A C driver of ekf_lanes.h: every block width, both filter orders, both measurements, sampled
 # and continuous, 500 samples of update, propagation, RK4 and check from pseudo-random inputs.
 EKF_DRIVER = r"""
-#include <stdio.h>
-#include <string.h>
 #include "ekf_lanes.h"
-
-static unsigned long long seed = 88172645463325252ULL;
-static double uniform(double lo, double hi)
-{
-    seed ^= seed << 13;
-    seed ^= seed >> 7;
-    seed ^= seed << 17;
-    return lo + (hi - lo) * (double)(seed >> 11) / 9007199254740992.0;
-}
 
 #define W 8
 static double Q[NQ * W], EQ[NEQ * W], X[NS * W], C[NE * NE * W], I[3 * I_ROWS * W];
@@ -185,7 +178,7 @@ int main(void)
 
 def build_and_run(tmp_path: Path, driver: str, name: str, defines: list[str]) -> list[str]:
     source = tmp_path / f"{name}.c"
-    source.write_text(driver)
+    source.write_text(PRELUDE + driver)
     exe = tmp_path / name
     # The kernel's own floating-point flags (meson.build).
     cmd = ["gcc", "-O3", "-ffp-contract=off", "-fno-trapping-math", "-Wno-psabi", "-std=c11", *defines]
