@@ -17,6 +17,7 @@ The local pool keeps its promises when things go wrong:
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 import signal
@@ -176,8 +177,12 @@ def _check_parent(pid: int) -> None:
 
 
 def _worker_init(parent: int) -> None:
-    """In each worker: leave Ctrl-C to the parent, and die with the sweep."""
+    """In each worker: leave Ctrl-C to the parent, die with the sweep, and keep the
+    libraries' objects out of the garbage collector's passes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # What the server imported (numpy, scipy, h5py, pydantic: ~10^5 objects) lives as long
+    # as the worker; without this, every full collection walks all of it again.
+    gc.freeze()
     if sys.platform.startswith("linux"):
         try:
             import ctypes

@@ -12,9 +12,11 @@ reports is the union of their parts; adding a metric is adding a consumer.
 from __future__ import annotations
 
 import math
+import threading
 from collections import OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from collections.abc import Set as AbstractSet
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -259,6 +261,27 @@ class ChunkBuffers:
         return flat[:size].reshape(shape)
 
 
+_SPARE = threading.local()  # this thread's ChunkBuffers not in use (``reused_buffers``)
+
+
+@contextmanager
+def reused_buffers() -> Iterator[ChunkBuffers]:
+    """This thread's buffers for the chunk loop, kept from one run (or batch) to the next.
+
+    A batch of eight runs writes ~150 MB of trace and noise a chunk; on fresh memory every
+    batch, the kernel pays for the new pages (the kernel zeroes each on first write, ~8 %
+    of a sweep's time), so a worker keeps them. A loop started inside another on this thread
+    (a consumer that simulates) gets buffers of its own. What stays allocated is the largest
+    batch's, per thread, until the thread ends.
+    """
+    spare = _SPARE.__dict__.setdefault("buffers", [])
+    buffers = spare.pop() if spare else ChunkBuffers()
+    try:
+        yield buffers
+    finally:
+        spare.append(buffers)
+
+
 def new_trace(buffers: ChunkBuffers | None, count: int, n: int, columns: int) -> np.ndarray:
     """The (count, n, columns) array a kernel call writes its trace into, each run's [b].T
     with its signals' rows contiguous: from ``buffers``, or new."""
@@ -499,18 +522,18 @@ def drive_together(
     sim, n_total = first.scenario.simulation, first.n_total
     ends = sorted(first.breaks | {n_total})
     steps, status = [0] * len(contexts), [L.STATUS_OK] * len(contexts)
-    going = list(range(len(contexts)))
-    buffers, k0 = ChunkBuffers(), 0
-    while k0 < n_total and going:
-        # A chunk ends at the next parameter change, so events hit their exact sample.
-        n = min(sim.chunk_steps, n_total - k0, next(c for c in ends if c > k0) - k0)
-        chunks = advance_together([contexts[i].kernel for i in going], k0, n, buffers)
-        for i, chunk in zip(going, chunks):
-            for consumer in consumers[i]:
-                consumer.add(chunk)
-            steps[i], status[i] = k0 + chunk.n, chunk.status
-        going = [i for i in going if status[i] == L.STATUS_OK]
-        if progress is not None:
-            progress((k0 + n) / n_total)
-        k0 += n
+    going, k0 = list(range(len(contexts))), 0
+    with reused_buffers() as buffers:
+        while k0 < n_total and going:
+            # A chunk ends at the next parameter change, so events hit their exact sample.
+            n = min(sim.chunk_steps, n_total - k0, next(c for c in ends if c > k0) - k0)
+            chunks = advance_together([contexts[i].kernel for i in going], k0, n, buffers)
+            for i, chunk in zip(going, chunks):
+                for consumer in consumers[i]:
+                    consumer.add(chunk)
+                steps[i], status[i] = k0 + chunk.n, chunk.status
+            going = [i for i in going if status[i] == L.STATUS_OK]
+            if progress is not None:
+                progress((k0 + n) / n_total)
+            k0 += n
     return [RunEnd(status[i], steps[i], c.kernel.seconds) for i, c in enumerate(contexts)]
