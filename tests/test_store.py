@@ -39,6 +39,41 @@ def test_h5py_layout(result, tmp_path):
     assert store.is_complete(path)
 
 
+ATTRIBUTE_VALUES = {
+    "text": "a scenario: with UTF-8, \u03a9 = 100 deg/s",
+    "empty": "",
+    "python_int": 7,
+    "big_int": 2**40,
+    "python_bool": True,
+    "python_float": 0.1,
+    "nan": float("nan"),
+    "np_float64": np.float64(-2.5e-300),
+    "np_int64": np.int64(-3),
+    "np_int32": np.int32(5),
+    "np_float32": np.float32(1.5),
+    "a_list": [1.0, 2.0],  # not a scalar: left to h5py's attribute manager
+}
+
+
+def test_fast_attributes_are_stored_as_h5py_stores_them(tmp_path):
+    # The run file's writer bypasses h5py's attribute manager: each attribute must still get
+    # the HDF5 type, shape and value that ``attrs[name] = value`` gives it.
+    with h5py.File(tmp_path / "both.h5", "w", track_order=True) as f:
+        fast, plain = f.create_group("fast", track_order=True), f.create_group("plain", track_order=True)
+        store._add_attrs(fast, ATTRIBUTE_VALUES)
+        for name, value in ATTRIBUTE_VALUES.items():
+            plain.attrs[name] = value
+    with h5py.File(tmp_path / "both.h5") as f:
+        fast, plain = f["fast"].attrs, f["plain"].attrs
+        assert list(fast) == list(plain) == list(ATTRIBUTE_VALUES)
+        for name in ATTRIBUTE_VALUES:
+            assert fast.get_id(name).get_type() == plain.get_id(name).get_type(), name
+            assert fast.get_id(name).shape == plain.get_id(name).shape, name
+            a, b = fast[name], plain[name]
+            assert type(a) is type(b), name
+            np.testing.assert_array_equal(a, b)
+
+
 def test_xarray_opens_it(result, tmp_path):
     xr = pytest.importorskip("xarray")
     pytest.importorskip("h5netcdf")

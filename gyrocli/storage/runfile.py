@@ -19,6 +19,7 @@ the file and what is wrong (:class:`DamagedRunFile`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import zlib
@@ -122,6 +123,37 @@ def _attr(value):
     return value
 
 
+_SCALAR = h5py.h5s.create(h5py.h5s.SCALAR)
+_TEXT = h5py.string_dtype()  # what h5py stores a str as: variable-length UTF-8
+
+
+def _add_attrs(obj: h5py.HLObject, values: dict) -> None:
+    """Create the attributes ``values`` (names new to ``obj``), each stored as
+    ``obj.attrs[name] = value`` stores it (the same HDF5 type, scalar, same value), at a
+    third of the cost: h5py's attribute manager looks the name up, converts the value and
+    builds its HDF5 types again for each, ~0.2 ms, which is 48 times per run file. A value
+    that is not a str or a numeric scalar goes through the attribute manager."""
+    for name, value in values.items():
+        if isinstance(value, str):
+            data = np.array(value, dtype=_TEXT)
+        elif isinstance(value, int | float | np.integer | np.floating):
+            data = np.asarray(value)
+        else:
+            obj.attrs[name] = value
+            continue
+        attr = h5py.h5a.create(obj.id, name.encode(), _types(data.dtype)[0], _SCALAR)
+        try:
+            attr.write(data, mtype=_types(data.dtype)[1])
+        finally:
+            attr.close()
+
+
+@functools.cache
+def _types(dtype: np.dtype) -> tuple:
+    """The HDF5 types h5py's ``attrs.create`` makes for ``dtype``: stored and in memory."""
+    return h5py.h5t.py_create(dtype, logical=True), h5py.h5t.py_create(dtype)
+
+
 def write_run(
     path: str | Path, result, seed: int | None = None, commit_check: Callable[[], None] | None = None
 ) -> Path:
@@ -148,10 +180,8 @@ def write_run(
         _write_traces(f, result)
         metrics_json = json.dumps(result.metrics)
         mg = f.create_group("metrics")
-        for key, value in flatten(result.metrics).items():
-            mg.attrs[key] = _attr(value)
-        f.attrs["metrics_json"] = metrics_json
-        f.attrs["metrics_sha256"] = metrics_digest(metrics_json)
+        _add_attrs(mg, {key: _attr(value) for key, value in flatten(result.metrics).items()})
+        _add_attrs(f, {"metrics_json": metrics_json, "metrics_sha256": metrics_digest(metrics_json)})
         f.attrs["complete"] = 1
     return path
 
@@ -159,17 +189,20 @@ def write_run(
 def _write_header(f: h5py.File, result, seed: int | None) -> None:
     sc: Scenario = result.scenario
     text = scenario_yaml(sc)
-    f.attrs["schema_version"] = SCHEMA_VERSION
-    f.attrs["gyrocli_version"] = __version__
-    f.attrs["scenario_yaml"] = text
-    f.attrs["scenario_sha256"] = hashlib.sha256(text.encode()).hexdigest()
-    f.attrs["seed"] = sc.seed if seed is None else seed
-    f.attrs["created"] = datetime.now(UTC).isoformat(timespec="seconds")
-    f.attrs["provenance"] = json.dumps(provenance())
-    f.attrs["git_commit"] = provenance()["git_commit"]
-    f.attrs["library_versions"] = json.dumps(library_versions())
-    f.attrs["status"] = result.status
-    f.attrs["complete"] = 0
+    header = {
+        "schema_version": SCHEMA_VERSION,
+        "gyrocli_version": __version__,
+        "scenario_yaml": text,
+        "scenario_sha256": hashlib.sha256(text.encode()).hexdigest(),
+        "seed": sc.seed if seed is None else seed,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "provenance": json.dumps(provenance()),
+        "git_commit": provenance()["git_commit"],
+        "library_versions": json.dumps(library_versions()),
+        "status": result.status,
+        "complete": 0,
+    }
+    _add_attrs(f, header)
 
 
 def _crc32(data: np.ndarray) -> int:
