@@ -14,18 +14,23 @@ that both installs' summaries are equal bit for bit (``gyro compare --rtol 0``).
 efficiency is rate(2 workers) / (2 rate(1 worker)). The load average before and after is
 printed: figures taken while other work ran are pessimistic.
 
-Each sweep's time also splits in two, from its records (``summary.csv``): the workers' time
-per run (``task_seconds``: validation, simulation and file, in the worker; what every further
-run of a large sweep adds, per worker) and the fixed part, the wall time minus the runs'
-share of it (seeds x that / workers: start-up, the worker server's imports, scheduling, the
-summary). The scaling of the workers' time per run (on 1 worker over on 2) is the scaling a
-sweep of thousands of runs sees; a 64-run sweep pays the fixed part too.
+Each sweep's time is also split in two, an estimate from its records (``summary.csv``): the
+workers' time per run (the mean ``task_seconds`` of the runs that finished: validation,
+simulation and file, in the worker; each worker's warm-up in its first batch included) and
+the rest, the "fixed part": the wall time minus the runs' share of it (seeds x that /
+workers), taken round by round. The rest is what the workers did not spend on runs: the
+start-up (the worker server's imports), scheduling, a worker idle at the end, and the
+sweep's own bookkeeping and summary (which grow slowly with the runs). If that rest is
+nearly fixed, a sweep of thousands of runs is paced by the workers' time per run, and the
+scaling of that time (per run on 1 worker over per run on 2) is the scaling it sees; a
+64-run sweep pays the rest too.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import shutil
 import statistics
@@ -57,8 +62,9 @@ def sweep_seconds(gyro: str, sweep: Path, out: Path, workers: int) -> tuple[floa
     if done.returncode != 0:
         sys.exit(f"{gyro} sweep failed ({done.returncode}): {done.stderr.strip()[-300:]}")
     with open(out / "summary.csv", newline="") as f:
-        tasks = [float(row["task_seconds"]) for row in csv.DictReader(f)]
-    return seconds, statistics.fmean(tasks)
+        finished = [row for row in csv.DictReader(f) if row["status"] in ("ok", "diverged")]
+    tasks = [float(row["task_seconds"]) for row in finished]
+    return seconds, statistics.fmean(tasks) if tasks else math.nan
 
 
 def same_summaries(gyro: str, a: Path, b: Path) -> bool:
@@ -74,9 +80,10 @@ def report(times: dict, tasks: dict, installs: dict, workers: list[int], seeds: 
     print("medians:")
     for (name, w), t in times.items():
         m, task = statistics.median(t), statistics.median(tasks[(name, w)])
+        rest = statistics.median(wall - seeds * per_run / w for wall, per_run in zip(t, tasks[(name, w)]))
         print(
             f"  {name:6s} {w} worker(s): {m / seeds * 1e3:.0f} ms per run, {seeds / m:.2f} runs/s; "
-            f"in a worker {task * 1e3:.0f} ms per run, fixed part {m - seeds * task / w:.1f} s"
+            f"in a worker {task * 1e3:.0f} ms per run, fixed part {rest:.1f} s"
         )
     if 1 in workers and 2 in workers:
         for name in installs:

@@ -6,6 +6,7 @@ refusals of scenarios it cannot score.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
@@ -600,3 +601,23 @@ def test_unwrapper_segment_by_segment_has_the_bits_of_the_count_sample_by_sample
     unwrap = Unwrapper()
     parts = [unwrap(c) for c in pieces(phi, points)]
     np.testing.assert_array_equal(np.concatenate(parts), _unwrapped_sample_by_sample(phi))
+
+
+def test_chunk_buffers_are_kept_per_thread_within_a_bound(monkeypatch):
+    from gyrocli.pipeline import chunks
+
+    monkeypatch.setattr(chunks, "_SPARE", threading.local())
+    with chunks.reused_buffers() as outer:
+        outer.take("trace", (1000,))
+        with chunks.reused_buffers() as inner:  # a loop inside a loop: its own buffers
+            assert inner is not outer
+    with chunks.reused_buffers() as again:
+        assert again is inner or again is outer  # one set kept, reused by the next run
+        again.take("trace", (chunks.KEEP_AT_MOST // 8 + 1,))  # grown past the bound
+    with chunks.reused_buffers() as fresh:
+        assert fresh is not again and fresh.nbytes == 0  # let go, not kept
+    seen = []
+    thread = threading.Thread(target=lambda: seen.append(chunks.reused_buffers().__enter__()))
+    thread.start()
+    thread.join()
+    assert seen[0] is not fresh  # another thread, other buffers

@@ -74,6 +74,21 @@ def test_fast_attributes_are_stored_as_h5py_stores_them(tmp_path):
             np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("value", ["a\0b", "\ud800", 2**64], ids=["nul", "surrogate", "int-over-64-bits"])
+def test_fast_attributes_refuse_as_h5py_refuses(tmp_path, value):
+    # A value HDF5 cannot take raises what the attribute manager raises and leaves no
+    # attribute behind, also after a str has been written (numpy finds their dtypes equal).
+    with h5py.File(tmp_path / "refused.h5", "w") as f:
+        fast, plain = f.create_group("fast"), f.create_group("plain")
+        store._add_attrs(fast, {"before": "text"})
+        with pytest.raises(Exception) as plain_error:
+            plain.attrs["x"] = value
+        with pytest.raises(Exception) as fast_error:
+            store._add_attrs(fast, {"x": value})
+        assert type(fast_error.value) is type(plain_error.value)
+        assert "x" not in fast.attrs and "x" not in plain.attrs
+
+
 def test_xarray_opens_it(result, tmp_path):
     xr = pytest.importorskip("xarray")
     pytest.importorskip("h5netcdf")

@@ -245,12 +245,17 @@ class ChunkBuffers:
     memory every chunk (eight runs of a batch: 140 MB, beyond what malloc recycles), they
     cost the page faults of the new pages on top of the work. The chunk loop hands each chunk
     to its consumers before the next is drawn and stepped, and a consumer copies what it
-    keeps (``Consumer.add``), so one set of buffers serves the whole run. Without them
-    (``Kernel.advance(k0, n)`` called directly) every chunk gets new arrays.
+    keeps (``Consumer.add``), so one set of buffers serves the whole run, and the next run on
+    the thread (``reused_buffers``). Without them (``Kernel.advance(k0, n)`` called directly)
+    every chunk gets new arrays.
     """
 
     def __init__(self) -> None:
         self._arrays: dict[str, np.ndarray] = {}
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self._arrays.values())
 
     def take(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A C-ordered array of ``shape``: the same memory every call for ``name``."""
@@ -262,6 +267,7 @@ class ChunkBuffers:
 
 
 _SPARE = threading.local()  # this thread's ChunkBuffers not in use (``reused_buffers``)
+KEEP_AT_MOST = 256 * 2**20  # bytes of buffers a thread keeps between runs
 
 
 @contextmanager
@@ -269,17 +275,19 @@ def reused_buffers() -> Iterator[ChunkBuffers]:
     """This thread's buffers for the chunk loop, kept from one run (or batch) to the next.
 
     A batch of eight runs writes ~150 MB of trace and noise a chunk; on fresh memory every
-    batch, the kernel pays for the new pages (the kernel zeroes each on first write, ~8 %
-    of a sweep's time), so a worker keeps them. A loop started inside another on this thread
-    (a consumer that simulates) gets buffers of its own. What stays allocated is the largest
-    batch's, per thread, until the thread ends.
+    batch, the kernel pays for the new pages (it zeroes each on first write: 3.6 % of a
+    sweep's profile, 1.9 % with the buffers kept), so a worker keeps them. A loop started
+    inside another on this thread (a consumer that simulates) gets buffers of its own. A
+    thread keeps one set, of at most ``KEEP_AT_MOST`` bytes (long chunks of large batches are
+    let go), until it ends.
     """
     spare = _SPARE.__dict__.setdefault("buffers", [])
     buffers = spare.pop() if spare else ChunkBuffers()
     try:
         yield buffers
     finally:
-        spare.append(buffers)
+        if not spare and buffers.nbytes <= KEEP_AT_MOST:
+            spare.append(buffers)
 
 
 def new_trace(buffers: ChunkBuffers | None, count: int, n: int, columns: int) -> np.ndarray:
@@ -481,8 +489,9 @@ class Consumer(Protocol):
         """Called once before the first chunk; may check the scenario (ScenarioError)."""
 
     def add(self, chunk: Chunk) -> None:
-        """Called with every chunk, in order. The chunk's trace is overwritten by the next
-        chunk's (``ChunkBuffers``): a consumer copies what it keeps."""
+        """Called with every chunk, in order. The chunk's trace and noise are overwritten by
+        the next chunk's, or the next run's on this thread (``ChunkBuffers``): a consumer
+        copies what it keeps."""
 
     def finish(self, end: RunEnd) -> Part:
         """Called once after the last chunk; returns this consumer's part of the result."""

@@ -128,29 +128,39 @@ _TEXT = h5py.string_dtype()  # what h5py stores a str as: variable-length UTF-8
 
 
 def _add_attrs(obj: h5py.HLObject, values: dict) -> None:
-    """Create the attributes ``values`` (names new to ``obj``), each stored as
-    ``obj.attrs[name] = value`` stores it (the same HDF5 type, scalar, same value), at a
-    third of the cost: h5py's attribute manager looks the name up, converts the value and
-    builds its HDF5 types again for each, ~0.2 ms, which is 48 times per run file. A value
-    that is not a str or a numeric scalar goes through the attribute manager."""
+    """Create the attributes ``values`` (names new to ``obj``) with the HDF5 type, shape and
+    value that ``obj.attrs[name] = value`` gives a str or a numeric scalar, at about half the
+    cost: h5py's attribute manager looks the name up, converts the value and builds its HDF5
+    types again for each (~0.1 ms, 44 times a metrics-only run file). Any other value (and a
+    number numpy cannot hold in 64 bits) goes through the attribute manager; an attribute
+    whose value cannot be written is removed, as the manager does."""
     for name, value in values.items():
+        data = None
         if isinstance(value, str):
             data = np.array(value, dtype=_TEXT)
         elif isinstance(value, int | float | np.integer | np.floating):
             data = np.asarray(value)
-        else:
+            if data.dtype.kind not in "biuf":
+                data = None
+        if data is None:
             obj.attrs[name] = value
             continue
-        attr = h5py.h5a.create(obj.id, name.encode(), _types(data.dtype)[0], _SCALAR)
+        stored, in_memory = _types(data.dtype.kind == "O", data.dtype)
+        key = name.encode()
+        attr = h5py.h5a.create(obj.id, key, stored, _SCALAR)
         try:
-            attr.write(data, mtype=_types(data.dtype)[1])
-        finally:
+            attr.write(data, mtype=in_memory)
+        except BaseException:
             attr.close()
+            h5py.h5a.delete(obj.id, key)
+            raise
+        attr.close()
 
 
 @functools.cache
-def _types(dtype: np.dtype) -> tuple:
-    """The HDF5 types h5py's ``attrs.create`` makes for ``dtype``: stored and in memory."""
+def _types(text: bool, dtype: np.dtype) -> tuple:
+    """The HDF5 types h5py's ``attrs.create`` makes for ``dtype``: stored and in memory.
+    ``text`` keys the cache apart: numpy finds the string dtype equal to plain object."""
     return h5py.h5t.py_create(dtype, logical=True), h5py.h5t.py_create(dtype)
 
 
