@@ -12,13 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import PAPER, SHORT, short_scenario
+from lockstep import Lockstep, N, assert_same, flat, same_result
 
 from gyrocli.kernel import _core
 from gyrocli.kernel import layout as L
 from gyrocli.kernel.inputs import kernel_inputs
-from gyrocli.pipeline.signals import draw_noise, exogenous, noise_stream
-
-N = 1500  # samples per kernel call
 
 # Structures the batch must keep bit for bit: the paper's, sampled mode with everything on,
 # position measurement, the change detector, the ideal compensation.
@@ -47,40 +45,8 @@ VARIANTS = [
 ]
 
 
-def one_run(overrides: dict, seed: int) -> tuple:
-    """A run's kernel inputs: record, state, Gamma, exo, noise."""
-    overrides = dict(overrides)
-    carousel = overrides.pop("carousel", None)
-    sc = short_scenario(**overrides)
-    p, state, gamma = kernel_inputs(sc)
-    if carousel is not None:  # the kernel's carousel in any mode (the scenario allows it continuous only)
-        p["carousel"], p["carousel_end"], p["carousel_fade"] = carousel
-    exo = exogenous(sc, 0, N)
-    noise = draw_noise(noise_stream(seed), sc.noise.per_sample(sc.simulation.sample_rate), N)
-    return p, state, gamma, exo, noise
-
-
-def alone(run: tuple) -> tuple:
-    p, state, gamma, exo, noise = (np.array(a, copy=True) for a in run)
-    trace = np.empty((N, L.NT), order="F")
-    status, steps, _ = _core.simulate(p, exo, noise, state, gamma, trace, 1)
-    return status, steps, state, gamma, trace[:steps]
-
-
-def batch(runs: list[tuple], block: int) -> list[tuple]:
-    p = np.empty(len(runs), dtype=_core.PARAMS_DTYPE)
-    for b, run in enumerate(runs):
-        p[b] = run[0]
-    state, gamma, exo, noise = (np.stack([run[i] for run in runs]) for i in range(1, 5))
-    trace = np.empty((len(runs), L.NT, N)).transpose(0, 2, 1)
-    status, steps, _ = _core.simulate_batch(p, exo, noise, state, gamma, trace, 1, block)
-    return [(status[b], steps[b], state[b], gamma[b], trace[b, : steps[b]]) for b in range(len(runs))]
-
-
-def assert_same(got: tuple, want: tuple) -> None:
-    assert (int(got[0]), int(got[1])) == (want[0], want[1])
-    for a, b in zip(got[2:], want[2:]):
-        assert np.array_equal(a, b, equal_nan=True)
+LYAPUNOV = Lockstep({}, kernel_inputs, "simulate", "simulate_batch")
+one_run, alone, batch = LYAPUNOV.one_run, LYAPUNOV.alone, LYAPUNOV.batch
 
 
 def base_overrides(structure: str, variant: dict) -> dict:
@@ -137,20 +103,6 @@ def test_a_bad_block_width_is_refused():
 # ---------------------------------------------------------------------------------------------
 # The pipeline: runs driven together give the results they give alone.
 # ---------------------------------------------------------------------------------------------
-
-TIMING = ("wall_seconds", "kernel_seconds")
-
-
-def same_result(got, want) -> None:
-    assert got.status == want.status and got.steps == want.steps
-    assert {k: v for k, v in got.metrics.items() if k not in TIMING} == {
-        k: v for k, v in want.metrics.items() if k not in TIMING
-    }
-    assert got.traces.keys() == want.traces.keys()
-    for key in want.traces:
-        assert np.array_equal(got.traces[key], want.traces[key], equal_nan=True), key
-    assert np.array_equal(got.final_state, want.final_state, equal_nan=True)
-    assert np.array_equal(got.final_gamma, want.final_gamma, equal_nan=True)
 
 
 def test_runs_driven_together_equal_each_run_alone(monkeypatch):
@@ -216,9 +168,3 @@ def test_a_sweep_in_batches_writes_what_one_run_at_a_time_writes(tmp_path):
     again = run_sweep(sweep, tmp_path / "two", workers=1, resume=True, batch=4)
     assert again.summary["resumed"] == 4
     assert [flat(r) for r in again.runs] == [flat(r) for r in one.runs]
-
-
-def flat(record: dict) -> tuple:
-    """A sweep record without its timing and output folder."""
-    metrics = {k: v for k, v in record["metrics"].items() if k not in (*TIMING, "output")}
-    return record["run"], record["seed"], record["status"], record["error"], metrics
