@@ -551,6 +551,27 @@ cdef inline void save_run(const double* X, const double* G, int w, double* state
         gamma[i] = G[i * w]
 
 
+cdef double* workspace(Py_ssize_t entries) except NULL:
+    # A block's workspace of ``entries`` entries of MAXW doubles, aligned to a cache line so
+    # that no entry of a block of 4 or 8 straddles two (the caller frees it).
+    cdef double* ws = NULL
+    if posix_memalign(<void**>&ws, 64, entries * MAXW * sizeof(double)) != 0:
+        raise MemoryError()
+    return ws
+
+
+cdef inline int block_width(Py_ssize_t left, int block) noexcept nogil:
+    # The next block of a batch: 8, 4, 2 or 1 runs, no wider than ``block`` nor than the runs
+    # left, so that every run is stepped in a block of a width known at compile time.
+    if left >= 8 and block >= 8:
+        return 8
+    if left >= 4 and block >= 4:
+        return 4
+    if left >= 2 and block >= 2:
+        return 2
+    return 1
+
+
 cdef int check_batch(const Params[::1] par, const double[:, :, :] exo, const double[:, :, :] noise,
                      double[:, ::1] state, double[:, ::1] gamma, double[:, :, :] trace, str name,
                      Py_ssize_t entries, bint ekf, int block) except -1:
@@ -655,28 +676,23 @@ def simulate_batch(p, const double[:, :, :] exo, const double[:, :, :] noise,
     cdef int[::1] status_v = status
     cdef Py_ssize_t[::1] steps_v = steps
     cdef Batch B = batch_of(par, exo, noise, state, gamma, trace, record, decimate, status_v, steps_v)
-    # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
-    cdef double* ws = NULL
-    if posix_memalign(<void**>&ws, 64, BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:
-        raise MemoryError()
+    cdef double* ws = workspace(BLOCK_ENTRIES)
     cdef double t_start, t_end
     cdef Py_ssize_t b0 = 0
+    cdef int w
     with nogil:
         t_start = now()
-        # Blocks of 8, 4, 2, 1 (no wider than block): every run in a block of a known width.
         while b0 < nb:
-            if nb - b0 >= 8 and block >= 8:
+            w = block_width(nb - b0, block)
+            if w == 8:
                 run_block(<lane8*>ws, &U, &B, b0)
-                b0 += 8
-            elif nb - b0 >= 4 and block >= 4:
+            elif w == 4:
                 run_block(<lane4*>ws, &U, &B, b0)
-                b0 += 4
-            elif nb - b0 >= 2 and block >= 2:
+            elif w == 2:
                 run_block(<lane2*>ws, &U, &B, b0)
-                b0 += 2
             else:
                 run_block(<lane1*>ws, &U, &B, b0)
-                b0 += 1
+            b0 += w
         t_end = now()
     free(ws)
     return status, steps, t_end - t_start
@@ -917,28 +933,23 @@ def simulate_ekf_batch(p, const double[:, :, :] exo, const double[:, :, :] noise
     cdef int[::1] status_v = status
     cdef Py_ssize_t[::1] steps_v = steps
     cdef Batch B = batch_of(par, exo, noise, state, cov, trace, record, decimate, status_v, steps_v)
-    # Aligned to a cache line, so that no entry of a block of 4 or 8 straddles two.
-    cdef double* ws = NULL
-    if posix_memalign(<void**>&ws, 64, EKF_BLOCK_ENTRIES * MAXW * sizeof(double)) != 0:
-        raise MemoryError()
+    cdef double* ws = workspace(EKF_BLOCK_ENTRIES)
     cdef double t_start, t_end
     cdef Py_ssize_t b0 = 0
+    cdef int w
     with nogil:
         t_start = now()
-        # Blocks of 8, 4, 2, 1 (no wider than block): every run in a block of a known width.
         while b0 < nb:
-            if nb - b0 >= 8 and block >= 8:
+            w = block_width(nb - b0, block)
+            if w == 8:
                 ekf_run_block(<lane8*>ws, &U, order, &B, b0)
-                b0 += 8
-            elif nb - b0 >= 4 and block >= 4:
+            elif w == 4:
                 ekf_run_block(<lane4*>ws, &U, order, &B, b0)
-                b0 += 4
-            elif nb - b0 >= 2 and block >= 2:
+            elif w == 2:
                 ekf_run_block(<lane2*>ws, &U, order, &B, b0)
-                b0 += 2
             else:
                 ekf_run_block(<lane1*>ws, &U, order, &B, b0)
-                b0 += 1
+            b0 += w
         t_end = now()
     free(ws)
     return status, steps, t_end - t_start
