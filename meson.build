@@ -47,7 +47,16 @@ py.extension_module('_methods',
   install: true,
   subdir: 'gyrocli/kernel')
 
+# The angle readout's second-order sections (scipy.signal.sosfilt's arithmetic, bit for bit),
+# so that a run needs no scipy.signal; no FMA contraction, as for the kernel.
+py.extension_module('_readout',
+  'gyrocli/analysis/_readout.pyx',
+  c_args: ['-O3', '-ffp-contract=off'],
+  cython_args: ['-3'],
+  install: true,
+  subdir: 'gyrocli/analysis')
+
 # Every Python module of the package (contract.h, methods.h and contract.py with it); the
 # compiled kernels are installed above.
 install_subdir('gyrocli', install_dir: py.get_install_dir(),
-  exclude_files: ['kernel/_core.pyx', 'kernel/_methods.pyx'])
+  exclude_files: ['kernel/_core.pyx', 'kernel/_methods.pyx', 'analysis/_readout.pyx'])

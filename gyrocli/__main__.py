@@ -1,8 +1,8 @@
 """``python -m gyrocli`` and the ``gyro`` console script.
 
 A sweep (``gyro sweep``, ``gyro characterize``) on local processes starts its worker server
-before anything else: the server's imports (about 3 s, scipy.signal most) then run on
-another core while this process imports the command line (about 1 s), instead of after it.
+before anything else: the server's imports (about 0.6 s) then run on another core while
+this process imports the command line (about 1 s), instead of after it.
 """
 
 import sys

@@ -3,10 +3,10 @@
 All pieces work on chunks with explicit carried state, so a 100 s run is processed with
 bounded memory and gives the same numbers as one pass.
 
-scipy.signal is imported where it is used, not here: importing it takes about 2 s (scipy
-1.17), which every process that imports this module without filtering anything (a sweep's
-main process, ``gyro compare``) would pay. A sweep's worker processes have it preloaded
-(``batch/execute.py``).
+The low-pass is designed by ``filters`` and run by the compiled ``_readout``, with the
+bits scipy.signal gives: a run imports no scipy.signal, which takes 1.5-2 s (scipy 1.17),
+most of what a sweep's workers spent before their first run. The band-pass of
+``angle.flow: bandpass`` is scipy.signal's own, imported where it is used.
 """
 
 from __future__ import annotations
@@ -15,6 +15,9 @@ import functools
 import math
 
 import numpy as np
+
+from . import filters
+from ._readout import sosfilt
 
 
 def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
@@ -119,10 +122,9 @@ class LagLine:
 
 @functools.lru_cache(maxsize=32)
 def lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
-    """Digital Butterworth low-pass as second-order sections (cached: sweeps reuse it)."""
-    from scipy import signal  # on first use: see the module's note
-
-    return signal.butter(order, cutoff_hz, fs=fs, output="sos")
+    """Digital Butterworth low-pass as second-order sections (cached: sweeps reuse it), the
+    bits of ``scipy.signal.butter(order, cutoff_hz, fs=fs, output="sos")``."""
+    return filters.butter_lowpass(order, cutoff_hz, fs)
 
 
 def dc_group_delay(sos: np.ndarray, fs: float) -> float:
@@ -137,10 +139,8 @@ def dc_group_delay(sos: np.ndarray, fs: float) -> float:
 
 @functools.lru_cache(maxsize=32)
 def _dc_group_delay(sos: bytes, sections: int, fs: float) -> float:
-    from scipy import signal  # on first use: see the module's note
-
     f = 1e-4 * fs / 2
-    _, h = signal.sosfreqz(np.frombuffer(sos).reshape(sections, 6), worN=[f], fs=fs)
+    h = filters.response(np.frombuffer(sos).reshape(sections, 6), [f], fs)
     return float(-np.angle(h[0]) / (2 * np.pi * f))
 
 
@@ -152,9 +152,7 @@ def steady_state(sos: np.ndarray) -> np.ndarray:
 
 @functools.lru_cache(maxsize=32)
 def _steady_state(sos: bytes, sections: int) -> np.ndarray:
-    from scipy import signal  # on first use: see the module's note
-
-    zi = signal.sosfilt_zi(np.frombuffer(sos).reshape(sections, 6))
+    zi = filters.steady_state(np.frombuffer(sos).reshape(sections, 6))
     zi.setflags(write=False)
     return zi
 
@@ -162,7 +160,7 @@ def _steady_state(sos: bytes, sections: int) -> np.ndarray:
 @functools.lru_cache(maxsize=32)
 def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> np.ndarray:
     """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow)."""
-    from scipy import signal  # on first use: see the module's note
+    from scipy import signal  # here: the low-pass runs need no scipy.signal
 
     return signal.butter(
         order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass", fs=fs, output="sos"
@@ -171,7 +169,7 @@ def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> n
 
 def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:
     """Group delay of the filter at f (s), from the slope of its unwrapped phase."""
-    from scipy import signal  # on first use: see the module's note
+    from scipy import signal  # here: the low-pass runs need no scipy.signal
 
     df = 1e-3 * f_hz
     _, h = signal.sosfreqz(sos, worN=[f_hz - df, f_hz + df], fs=fs)
@@ -187,15 +185,13 @@ class CausalFilter:
         self.zi: np.ndarray | None = None
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
-        from scipy import signal  # on first use: see the module's note
-
         if u.size == 0:
             return u
         if self.zi is None:
             # Start in steady state at the first value, as a sensor switched on would settle
             # (a band-pass has no DC gain, so this is a start at rest for it).
             self.zi = steady_state(self.sos) * u[0]
-        y, self.zi = signal.sosfilt(self.sos, u, zi=self.zi)
+        y, self.zi = sosfilt(self.sos, np.ascontiguousarray(u, dtype=float), self.zi)
         return y
 
 
@@ -211,14 +207,12 @@ def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
     rest at the last) so that the backward pass stops at ``start``: a recursive filter's
     output at a sample depends only on what it has seen, and what is scored starts there.
     """
-    from scipy import signal  # on first use: see the module's note
-
     edge = zero_phase_padding(sos)
     if u.size <= edge:
         raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")
     ext = np.concatenate((2 * u[0] - u[edge:0:-1], u, 2 * u[-1] - u[-2 : -(edge + 2) : -1]))
     zi = steady_state(sos)
-    forward, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
+    forward, _ = sosfilt(sos, ext, zi * ext[0])
     # Backward from the extension's end down to sample ``start`` (at ``start + edge`` in ext).
-    backward, _ = signal.sosfilt(sos, forward[: start + edge - 1 : -1], zi=zi * forward[-1])
+    backward, _ = sosfilt(sos, np.ascontiguousarray(forward[: start + edge - 1 : -1]), zi * forward[-1])
     return backward[edge:][::-1]

@@ -2,8 +2,8 @@
 
 Workers fork from a server, not from the sweep's own process (multi-threaded: the progress
 bar). The server starts with the libraries' threads held to one (``SINGLE_THREADED``) and
-imports the package once (scipy.signal alone takes about 2 s), so every worker starts in
-milliseconds. It exits when the sweep's process does (its pipe to it closes), and its workers
+imports what a run needs once (about 0.6 s: a run imports no scipy.signal, see
+``analysis/angle.py``), so every worker starts in milliseconds. It exits when the sweep's process does (its pipe to it closes), and its workers
 with it. Standard library only: ``gyro sweep`` starts the server before it imports its own
 command line (:func:`start`), so that the server's imports run on another core meanwhile.
 """
@@ -22,7 +22,7 @@ SINGLE_THREADED = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM
 # sys.path (Python 3.11's forkserver ignores the parent's): run from a source checkout, it
 # would import the uncompiled source tree instead of the installed package.
 SERVER_ENVIRONMENT = {**SINGLE_THREADED, "PYTHONSAFEPATH": "1"}
-PRELOAD = ["gyrocli.batch.execute", "gyrocli.pipeline.simulate", "gyrocli.storage.runfile", "scipy.signal"]
+PRELOAD = ["gyrocli.batch.execute", "gyrocli.pipeline.simulate", "gyrocli.storage.runfile"]
 
 
 @contextmanager
