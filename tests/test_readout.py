@@ -1,6 +1,7 @@
-"""The readout's own Butterworth low-pass (``analysis.filters``, ``analysis._readout``)
-against scipy.signal, bit for bit: its design, steady state, response and filtering; and a
-run that imports no scipy.signal.
+"""The readout's compiled pieces against their references, bit for bit: eq. 11 unwrapped in
+one pass against the numpy ``orbit_angle`` and ``Unwrapper``; the Butterworth low-pass
+(``analysis.filters``, ``analysis._readout``) against scipy.signal (design, steady state,
+response, filtering); and a run that imports no scipy.signal.
 """
 
 from __future__ import annotations
@@ -12,10 +13,79 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import signal
 
 from gyrocli.analysis import filters
 from gyrocli.analysis._readout import sosfilt
+from gyrocli.analysis.angle import UnwrappedOrbitAngle, Unwrapper, orbit_angle
+
+W0 = 2 * np.pi * 3.2e3
+
+
+def orbit(seed: int, n: int, turn_rate: float, noise: float = 0.0):
+    """States of an orbit at W0 whose inclination turns at ``turn_rate`` (rad/sample), so
+    that the wrapped angle crosses its branch cut; with noise, near-circular orbits too."""
+    rng = np.random.default_rng(seed)
+    k = np.arange(n)
+    theta, a, b = turn_rate * k, 1e-6, 0.3e-6 * rng.uniform(0, 1)
+    t = W0 * k / 200e3
+    xe, ye = a * np.cos(t), b * np.sin(t)
+    x = xe * np.cos(theta) - ye * np.sin(theta) + noise * rng.standard_normal(n)
+    y = xe * np.sin(theta) + ye * np.cos(theta) + noise * rng.standard_normal(n)
+    vx = W0 * (-a * np.sin(t) * np.cos(theta) - b * np.cos(t) * np.sin(theta))
+    vy = W0 * (-a * np.sin(t) * np.sin(theta) + b * np.cos(t) * np.cos(theta))
+    return x, y, vx, vy
+
+
+def numpy_readout(states, w0, points):
+    unwrap = Unwrapper()
+    return [unwrap(orbit_angle(*[s[a:b] for s in states], w0 if np.ndim(w0) == 0 else w0[a:b])) for a, b in points]
+
+
+def compiled_readout(states, w0, points):
+    angle = UnwrappedOrbitAngle()
+    return [angle(*[s[a:b] for s in states], w0 if np.ndim(w0) == 0 else w0[a:b]) for a, b in points]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    turn_rate=st.sampled_from([0.0, 1e-4, 3e-3, 0.4]),
+    noise=st.sampled_from([0.0, 1e-7, 1e-5]),
+    per_sample=st.booleans(),
+    points=st.lists(st.integers(1, 2999), max_size=8, unique=True).map(sorted),
+)
+def test_orbit_angle_unwrapped_is_the_numpy_readout_bit_for_bit(seed, turn_rate, noise, per_sample, points):
+    # Slow turns, fast ones (the branch cut crossed many times a chunk: the numpy unwrapper's
+    # sample-by-sample path) and noise-dominated orbits, cut into chunks anywhere.
+    states = orbit(seed, 3000, turn_rate, noise)
+    w0 = W0 * (1 + 1e-3 * np.sin(np.arange(3000) / 50.0)) if per_sample else W0
+    bounds = list(zip([0, *points], [*points, 3000]))
+    want, got = numpy_readout(states, w0, bounds), compiled_readout(states, w0, bounds)
+    assert all(same_bits(g, w) for g, w in zip(got, want))
+
+
+def test_orbit_angle_unwrapped_keeps_nan_and_the_count_after_it_as_numpy_does():
+    x, y, vx, vy = orbit(3, 600, 0.01)
+    for at in ([0], [5], [5, 6, 7], [599]):
+        xs = x.copy()
+        xs[at] = np.nan
+        states = (xs, y, vx, vy)
+        bounds = [(0, 5), (5, 300), (300, 600)]
+        with np.errstate(invalid="ignore"):
+            want = numpy_readout(states, W0, bounds)
+        got = compiled_readout(states, W0, bounds)
+        assert all(same_bits(g, w) for g, w in zip(got, want)), at
+
+
+def test_orbit_angle_unwrapped_follows_a_turning_orbit():
+    # Independent of the numpy readout: an orbit turned by 5 turns comes out 5 turns on.
+    n, turns = 20000, 5
+    phi = compiled_readout(orbit(1, n, 2 * np.pi * turns / n), W0, [(0, n)])[0]
+    assert phi[-1] - phi[0] == pytest.approx(2 * np.pi * turns * (n - 1) / n, abs=1e-6)
+
 
 # Every order the scenario allows; corners from near DC to near Nyquist, at a few rates.
 ORDERS = range(1, 13)

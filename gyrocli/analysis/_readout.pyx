@@ -1,9 +1,17 @@
 # cython: language_level=3, boundscheck=False, wraparound=False, cdivision=True
-"""The readout's second-order sections, compiled: ``scipy.signal.sosfilt`` for one signal,
-bit for bit (direct form II transposed, each product and sum in scipy's order; built
-without FMA contraction), so that a run does not import scipy.signal (``filters.py``)."""
+"""The angle readout's per-sample loops, compiled (built without FMA contraction, so each
+product and sum rounds as numpy's do):
+
+- ``orbit_angle_unwrapped``: eq. 11 and its unwrapping in one pass, the bits of
+  ``angle.orbit_angle`` then ``angle.Unwrapper``, which take a dozen array passes;
+- ``sosfilt``: second-order sections, ``scipy.signal.sosfilt`` for one signal bit for bit
+  (direct form II transposed), so that a run needs no scipy.signal (``filters.py``).
+"""
 
 import numpy as np
+
+from libc.math cimport M_PI, atan2, fabs, isnan, rint
+from libc.stdint cimport INT64_MIN, int64_t, uint64_t
 
 cdef enum:
     MAX_SECTIONS = 16  # the angle filter has at most 6, the band-pass 8
@@ -46,3 +54,47 @@ def sosfilt(const double[:, ::1] sos, const double[::1] x, const double[:, ::1] 
     for s in range(n_sections):
         zf[s, 0], zf[s, 1] = z0[s], z1[s]
     return y_out, zf_out
+
+
+def orbit_angle_unwrapped(const double[::1] x, const double[::1] y, const double[::1] vx,
+                          const double[::1] vy, const double[::1] carrier, double w0,
+                          bint started, double last_raw, int64_t turns):
+    """Eq. 11 on (x, y, vx, vy), unwrapped, in one pass: what ``orbit_angle`` then
+    ``Unwrapper`` give, bit for bit (each operation in their order; a step of more than a
+    quarter turn counts ``rint(step / pi)`` half turns, NaN as numpy casts it, the count
+    wrapping as numpy's int64 does).
+
+    ``carrier`` (rad/s, one per sample) replaces the constant ``w0`` when it is not empty.
+    ``started``, ``last_raw`` and ``turns`` carry the unwrapping across chunks: whether a
+    sample came before, the last wrapped angle and the half turns counted so far.
+    Returns the unwrapped angle (rad), the last wrapped angle and the count.
+    """
+    cdef Py_ssize_t n = x.shape[0], k
+    cdef bint per_sample = carrier.shape[0] != 0
+    if y.shape[0] != n or vx.shape[0] != n or vy.shape[0] != n or (per_sample and carrier.shape[0] != n):
+        raise ValueError("orbit_angle_unwrapped: the states (and the carrier) must have one length")
+    phi_out = np.empty(n)
+    cdef double[::1] phi = phi_out
+    cdef double w2 = w0 * w0, den, num, raw, step, q
+    cdef uint64_t count = <uint64_t>turns  # numpy's int64 wraps: unsigned arithmetic does too
+    cdef int64_t jump
+    if n == 0:
+        return phi_out, last_raw, turns
+    with nogil:
+        for k in range(n):
+            if per_sample:
+                w2 = carrier[k] * carrier[k]
+            den = (x[k] * x[k] - y[k] * y[k]) * w2 + (vx[k] * vx[k] - vy[k] * vy[k])
+            num = (x[k] * w2 * y[k] + vx[k] * vy[k]) * 2.0
+            raw = atan2(num, den) * 0.5
+            if k == 0 and not started:
+                last_raw = raw  # the first sample's step is 0 (NaN if it is NaN), as numpy's
+            step = raw - last_raw
+            if not fabs(step) < 0.25 * M_PI:
+                q = rint(step / M_PI)
+                # x86-64's conversion (numpy's astype): NaN and out-of-range give INT64_MIN.
+                jump = INT64_MIN if (isnan(q) or fabs(q) >= 9.2e18) else <int64_t>q
+                count -= <uint64_t>jump
+            phi[k] = raw + M_PI * <double><int64_t>count
+            last_raw = raw
+    return phi_out, last_raw, <int64_t>count

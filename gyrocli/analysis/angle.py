@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from . import filters
-from ._readout import sosfilt
+from ._readout import orbit_angle_unwrapped, sosfilt
 
 
 def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
@@ -85,6 +85,27 @@ class Unwrapper:
             np.add(phi[a:b], np.pi * count, out=out[a:b])
         self.turns = int(counts[-1]) if counts.size else self.turns
         return out
+
+
+class UnwrappedOrbitAngle:
+    """Eq. 11 on a run's states, unwrapped across chunks (rad): ``Unwrapper()`` of
+    ``orbit_angle``, bit for bit, in one compiled pass over each chunk (``_readout``)."""
+
+    NO_CARRIER = np.zeros(0)
+
+    def __init__(self) -> None:
+        self.started, self.last_raw, self.turns = False, 0.0, 0
+
+    def __call__(self, x, y, vx, vy, w0: float | np.ndarray) -> np.ndarray:
+        """The angle at each sample; ``w0`` (rad/s) a constant or one value per sample."""
+        per_sample = np.ndim(w0) != 0
+        carrier = np.ascontiguousarray(w0, dtype=float) if per_sample else self.NO_CARRIER
+        states = (np.ascontiguousarray(a, dtype=float) for a in (x, y, vx, vy))
+        phi, self.last_raw, self.turns = orbit_angle_unwrapped(
+            *states, carrier, 0.0 if per_sample else float(w0), self.started, self.last_raw, self.turns
+        )
+        self.started = self.started or phi.size > 0
+        return phi
 
 
 def wrap_half_turn_deg(angle_deg: float) -> float:

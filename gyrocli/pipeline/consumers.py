@@ -27,12 +27,11 @@ from ..analysis.allan import AllanSeries, allan_summary
 from ..analysis.angle import (
     CausalFilter,
     LagLine,
-    Unwrapper,
+    UnwrappedOrbitAngle,
     bandpass,
     dc_group_delay,
     group_delay_at,
     lowpass,
-    orbit_angle,
     wrap_half_turn_deg,
     zero_phase,
     zero_phase_padding,
@@ -94,12 +93,12 @@ class AngleReadout:
             # The band-pass delays the orbit's envelope by its group delay at w0: so does the angle.
             self.lag += group_delay_at(band, sc.controller.w0_hz, fs)
         self.delay = int(round(self.lag * fs)) if sc.angle.lag_compensation else 0
-        self.unwrap, self.lpf, self.lag_line = Unwrapper(), CausalFilter(self.sos), LagLine(self.delay)
+        self.orbit, self.lpf, self.lag_line = UnwrappedOrbitAngle(), CausalFilter(self.sos), LagLine(self.delay)
         self.rate_angle = 0.0  # the integral of the estimated rate so far (rad)
 
     def add(self, chunk: Chunk) -> None:
         states = chunk.estimate if self.band is None else [f(u) for f, u in zip(self.band, chunk.estimate)]
-        phi = self.unwrap(orbit_angle(*states, self.w0 if chunk.carrier is None else chunk.carrier))
+        phi = self.orbit(*states, self.w0 if chunk.carrier is None else chunk.carrier)
         if chunk.commanded is not None:
             phi = phi + chunk.commanded
         measured = self.lpf(phi)
