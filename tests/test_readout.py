@@ -17,8 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import signal
 
-from gyrocli.analysis import filters
-from gyrocli.analysis._readout import sosfilt
+from gyrocli.analysis import _readout, filters
 from gyrocli.analysis.angle import UnwrappedOrbitAngle, Unwrapper, orbit_angle
 
 W0 = 2 * np.pi * 3.2e3
@@ -41,12 +40,16 @@ def orbit(seed: int, n: int, turn_rate: float, noise: float = 0.0):
 
 def numpy_readout(states, w0, points):
     unwrap = Unwrapper()
-    return [unwrap(orbit_angle(*[s[a:b] for s in states], w0 if np.ndim(w0) == 0 else w0[a:b])) for a, b in points]
+    return [unwrap(orbit_angle(*[s[a:b] for s in states], _part(w0, a, b))) for a, b in points]
+
+
+def _part(w0, a, b):
+    return w0 if np.ndim(w0) == 0 else w0[a:b]
 
 
 def compiled_readout(states, w0, points):
     angle = UnwrappedOrbitAngle()
-    return [angle(*[s[a:b] for s in states], w0 if np.ndim(w0) == 0 else w0[a:b]) for a, b in points]
+    return [angle(*[s[a:b] for s in states], _part(w0, a, b)) for a, b in points]
 
 
 @settings(max_examples=40, deadline=None)
@@ -107,7 +110,8 @@ def test_design_steady_state_and_response_are_scipys_bit_for_bit(order):
         assert same_bits(sos, ref), (order, cutoff, fs)
         assert same_bits(filters.steady_state(sos), signal.sosfilt_zi(ref)), (order, cutoff, fs)
         f = [1e-4 * fs / 2, 0.3 * cutoff, cutoff]
-        assert same_bits(filters.response(sos, f, fs), signal.sosfreqz(ref, worN=f, fs=fs)[1]), (order, cutoff, fs)
+        ref_response = signal.sosfreqz(ref, worN=f, fs=fs)[1]
+        assert same_bits(filters.response(sos, f, fs), ref_response), (order, cutoff, fs)
 
 
 def test_the_design_is_a_butterworth_low_pass():
@@ -130,11 +134,11 @@ def test_sosfilt_is_scipys_bit_for_bit_and_chunks_add_up(order):
     x = rng.standard_normal(5000)
     zi = signal.sosfilt_zi(sos) * x[0]
     ref, ref_zf = signal.sosfilt(sos, x, zi=zi)
-    y, zf = sosfilt(sos, x, zi)
+    y, zf = _readout.sosfilt(sos, x, zi)
     assert same_bits(y, ref) and same_bits(zf, ref_zf)
     # Two parts from the carried state are the one pass, and the inputs are left as they were.
-    first, state = sosfilt(sos, x[:1234], zi)
-    second, state = sosfilt(sos, x[1234:], state)
+    first, state = _readout.sosfilt(sos, x[:1234], zi)
+    second, state = _readout.sosfilt(sos, x[1234:], state)
     assert same_bits(np.concatenate([first, second]), ref) and same_bits(state, ref_zf)
     assert same_bits(zi, signal.sosfilt_zi(sos) * x[0])
 
@@ -142,11 +146,11 @@ def test_sosfilt_is_scipys_bit_for_bit_and_chunks_add_up(order):
 def test_sosfilt_refuses_what_it_cannot_filter():
     sos = filters.butter_lowpass(2, 100.0, 1e3)
     with pytest.raises(ValueError, match="sos is 1x6 and zi 2x2"):
-        sosfilt(sos, np.zeros(10), np.zeros((2, 2)))
+        _readout.sosfilt(sos, np.zeros(10), np.zeros((2, 2)))
     bad = sos.copy()
     bad[0, 3] = 2.0
     with pytest.raises(ValueError, match="a\\[0\\] must be 1"):
-        sosfilt(bad, np.zeros(10), np.zeros((1, 2)))
+        _readout.sosfilt(bad, np.zeros(10), np.zeros((1, 2)))
     with pytest.raises(ValueError, match="corner must lie"):
         filters.butter_lowpass(3, 500.0, 1e3)
 

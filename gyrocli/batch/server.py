@@ -3,9 +3,10 @@
 Workers fork from a server, not from the sweep's own process (multi-threaded: the progress
 bar). The server starts with the libraries' threads held to one (``SINGLE_THREADED``) and
 imports what a run needs once (about 0.6 s: a run imports no scipy.signal, see
-``analysis/angle.py``), so every worker starts in milliseconds. It exits when the sweep's process does (its pipe to it closes), and its workers
-with it. Standard library only: ``gyro sweep`` starts the server before it imports its own
-command line (:func:`start`), so that the server's imports run on another core meanwhile.
+``analysis/angle.py``), so every worker starts in milliseconds. It exits when the sweep's
+process does (its pipe to it closes), and its workers with it. Standard library only:
+``gyro sweep`` starts the server before it imports its own command line (:func:`start`), so
+that the server's imports run on another core meanwhile.
 """
 
 from __future__ import annotations

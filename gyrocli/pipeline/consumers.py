@@ -93,7 +93,8 @@ class AngleReadout:
             # The band-pass delays the orbit's envelope by its group delay at w0: so does the angle.
             self.lag += group_delay_at(band, sc.controller.w0_hz, fs)
         self.delay = int(round(self.lag * fs)) if sc.angle.lag_compensation else 0
-        self.orbit, self.lpf, self.lag_line = UnwrappedOrbitAngle(), CausalFilter(self.sos), LagLine(self.delay)
+        self.orbit, self.lpf = UnwrappedOrbitAngle(), CausalFilter(self.sos)
+        self.lag_line = LagLine(self.delay)
         self.rate_angle = 0.0  # the integral of the estimated rate so far (rad)
 
     def add(self, chunk: Chunk) -> None:
