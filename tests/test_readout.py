@@ -6,6 +6,7 @@ response, filtering); and a run that imports no scipy.signal.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import textwrap
@@ -18,9 +19,21 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from gyrocli.analysis import _readout, filters
-from gyrocli.analysis.angle import UnwrappedOrbitAngle, Unwrapper, orbit_angle
+from gyrocli.analysis.angle import UnwrappedOrbitAngle, Unwrapper, orbit_angle, zero_phase
 
 W0 = 2 * np.pi * 3.2e3
+
+
+def _numpy_arctan2_is_libms() -> bool:
+    a, b = np.random.default_rng(0).standard_normal((2, 4096))
+    return np.arctan2(a, b).tolist() == [math.atan2(u, v) for u, v in zip(a, b)]
+
+
+# The compiled pass takes libm's atan2; numpy takes SVML's on AVX-512 CPUs, which rounds
+# otherwise: there the numpy readout is no bitwise reference.
+needs_libm_arctan2 = pytest.mark.skipif(
+    not _numpy_arctan2_is_libms(), reason="numpy's arctan2 is not libm's atan2 on this CPU (SVML)"
+)
 
 
 def orbit(seed: int, n: int, turn_rate: float, noise: float = 0.0):
@@ -52,6 +65,7 @@ def compiled_readout(states, w0, points):
     return [angle(*[s[a:b] for s in states], _part(w0, a, b)) for a, b in points]
 
 
+@needs_libm_arctan2
 @settings(max_examples=40, deadline=None)
 @given(
     seed=st.integers(0, 2**16),
@@ -70,6 +84,18 @@ def test_orbit_angle_unwrapped_is_the_numpy_readout_bit_for_bit(seed, turn_rate,
     assert all(same_bits(g, w) for g, w in zip(got, want))
 
 
+def test_orbit_angle_unwrapped_is_eq_11_with_libms_atan2():
+    # Independent of numpy's arctan2: eq. 11 in Python floats, each operation in that order.
+    x, y, vx, vy = orbit(5, 400, 0.0, 1e-7)
+    phi = compiled_readout((x, y, vx, vy), W0, [(0, 400)])[0]
+    w2 = W0 * W0
+    for k in range(400):
+        den = (x[k] * x[k] - y[k] * y[k]) * w2 + (vx[k] * vx[k] - vy[k] * vy[k])
+        raw = math.atan2((x[k] * w2 * y[k] + vx[k] * vy[k]) * 2.0, den) * 0.5
+        assert phi[k] == raw + math.pi * round((phi[k] - raw) / math.pi), k
+
+
+@needs_libm_arctan2
 def test_orbit_angle_unwrapped_keeps_nan_and_the_count_after_it_as_numpy_does():
     x, y, vx, vy = orbit(3, 600, 0.01)
     for at in ([0], [5], [5, 6, 7], [599]):
@@ -143,6 +169,27 @@ def test_sosfilt_is_scipys_bit_for_bit_and_chunks_add_up(order):
     assert same_bits(zi, signal.sosfilt_zi(sos) * x[0])
 
 
+@pytest.mark.parametrize("order", range(1, 9))
+def test_band_pass_design_and_group_delay_are_scipys_bit_for_bit(order):
+    for fs in (200e3, 1e6):
+        for center, half in ((3.2e3, 1e3), (3.2e3, 50.0), (20e3, 15e3), (0.3 * fs, 0.19 * fs)):
+            lo, hi = center - half, center + half
+            ref = signal.butter(order, [lo, hi], btype="bandpass", fs=fs, output="sos")
+            sos = filters.butter_bandpass(order, lo, hi, fs)
+            assert same_bits(sos, ref), (order, fs, center, half)
+            f = [center * (1 - 1e-3), center * (1 + 1e-3)]
+            assert same_bits(filters.response(sos, f, fs), signal.sosfreqz(ref, worN=f, fs=fs)[1])
+            assert same_bits(filters.steady_state(sos), signal.sosfilt_zi(ref))
+
+
+def test_zero_phase_is_sosfiltfilt_for_any_float_input():
+    sos = filters.butter_lowpass(5, 200.0, 200e3)
+    u = np.cumsum(np.random.default_rng(2).standard_normal(3000))
+    for x in (u, u.astype(np.float32), u[::-1], np.round(u).astype(np.int64)):
+        assert same_bits(zero_phase(sos, x), signal.sosfiltfilt(sos, x))
+        assert same_bits(zero_phase(sos, x, 700), signal.sosfiltfilt(sos, x)[700:])
+
+
 def test_sosfilt_refuses_what_it_cannot_filter():
     sos = filters.butter_lowpass(2, 100.0, 1e3)
     with pytest.raises(ValueError, match="sos is 1x6 and zi 2x2"):
@@ -151,22 +198,28 @@ def test_sosfilt_refuses_what_it_cannot_filter():
     bad[0, 3] = 2.0
     with pytest.raises(ValueError, match="a\\[0\\] must be 1"):
         _readout.sosfilt(bad, np.zeros(10), np.zeros((1, 2)))
-    with pytest.raises(ValueError, match="corner must lie"):
+    with pytest.raises(ValueError, match="edges must lie in"):
         filters.butter_lowpass(3, 500.0, 1e3)
+    with pytest.raises(ValueError, match="order must be at least 1"):
+        filters.butter_lowpass(0, 100.0, 1e3)
+    with pytest.raises(ValueError, match="lower edge"):
+        filters.butter_bandpass(2, 300.0, 200.0, 1e3)
 
 
 def test_a_run_imports_no_scipy_signal():
-    # The point of the module: a sweep's workers need not import scipy.signal (1.5-2 s).
+    # The point of filters.py: a sweep's workers need not import scipy.signal (1.5-2 s),
+    # whatever the angle flow, the attribution included.
     code = textwrap.dedent(
         """
         import sys
-        sys.path.insert(0, {tests!r})
+        sys.path.insert(0, TESTS)
         from conftest import short_scenario
         from gyrocli.pipeline.simulate import run
-        result = run(short_scenario())
-        assert result.metrics["angle_error_std_deg"] is not None
+        for flow in ("lowpass", "bandpass"):
+            result = run(short_scenario(**{"angle.flow": flow, "metrics.attribution": True}))
+            assert result.metrics["angle_error_std_deg"] is not None
         print("scipy.signal" in sys.modules)
         """
-    ).format(tests=str(Path(__file__).parent))
+    ).replace("TESTS", repr(str(Path(__file__).parent)))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False", out.stderr

@@ -3,14 +3,15 @@
 product and sum rounds as numpy's do):
 
 - ``orbit_angle_unwrapped``: eq. 11 and its unwrapping in one pass, the bits of
-  ``angle.orbit_angle`` then ``angle.Unwrapper``, which take a dozen array passes;
+  ``angle.orbit_angle`` then ``angle.Unwrapper`` (which take a dozen array passes) where
+  numpy's arctan2 is libm's;
 - ``sosfilt``: second-order sections, ``scipy.signal.sosfilt`` for one signal bit for bit
   (direct form II transposed), so that a run needs no scipy.signal (``filters.py``).
 """
 
 import numpy as np
 
-from libc.math cimport M_PI, atan2, fabs, isnan, rint
+from libc.math cimport M_PI, atan2, fabs, rint
 from libc.stdint cimport INT64_MIN, int64_t, uint64_t
 
 cdef enum:
@@ -60,9 +61,12 @@ def orbit_angle_unwrapped(const double[::1] x, const double[::1] y, const double
                           const double[::1] vy, const double[::1] carrier, double w0,
                           bint started, double last_raw, int64_t turns):
     """Eq. 11 on (x, y, vx, vy), unwrapped, in one pass: what ``orbit_angle`` then
-    ``Unwrapper`` give, bit for bit (each operation in their order; a step of more than a
-    quarter turn counts ``rint(step / pi)`` half turns, NaN as numpy casts it, the count
-    wrapping as numpy's int64 does).
+    ``Unwrapper`` give, bit for bit, for float64 inputs where numpy's ``arctan2`` is libm's
+    ``atan2`` (x86-64 without AVX-512; with it, numpy takes SVML's, which rounds otherwise:
+    this pass keeps libm's everywhere). Each operation is done in their order; a step of
+    pi/4 or more (or NaN) counts ``rint(step / pi)`` half turns, converted to an integer as
+    numpy does on x86-64 (NaN and what int64 cannot hold become INT64_MIN), the count
+    wrapping as numpy's int64 does.
 
     ``carrier`` (rad/s, one per sample) replaces the constant ``w0`` when it is not empty.
     ``started``, ``last_raw`` and ``turns`` carry the unwrapping across chunks: whether a
@@ -92,8 +96,9 @@ def orbit_angle_unwrapped(const double[::1] x, const double[::1] y, const double
             step = raw - last_raw
             if not fabs(step) < 0.25 * M_PI:
                 q = rint(step / M_PI)
-                # x86-64's conversion (numpy's astype): NaN and out-of-range give INT64_MIN.
-                jump = INT64_MIN if (isnan(q) or fabs(q) >= 9.2e18) else <int64_t>q
+                # x86-64's conversion (numpy's astype): NaN and what int64 cannot hold give
+                # INT64_MIN (only NaN can reach here: a finite step is within +-pi).
+                jump = <int64_t>q if -9223372036854775808.0 <= q < 9223372036854775808.0 else INT64_MIN
                 count -= <uint64_t>jump
             phi[k] = raw + M_PI * <double><int64_t>count
             last_raw = raw

@@ -1,12 +1,13 @@
-"""The precession angle of the orbit (eq. 11) and its low-pass filter.
+"""The precession angle of the orbit (eq. 11) and its filters.
 
 All pieces work on chunks with explicit carried state, so a 100 s run is processed with
 bounded memory and gives the same numbers as one pass.
 
-The low-pass is designed by ``filters`` and run by the compiled ``_readout``, with the
-bits scipy.signal gives: a run imports no scipy.signal, which takes 1.5-2 s (scipy 1.17),
-most of what a sweep's workers spent before their first run. The band-pass of
-``angle.flow: bandpass`` is scipy.signal's own, imported where it is used.
+The Butterworth filters are designed by ``filters`` and run by the compiled ``_readout``,
+with the bits scipy.signal gives, and eq. 11 with its unwrapping is one compiled pass: a run
+imports no scipy.signal, which takes 1.5-2 s (scipy 1.17), most of what a sweep's workers
+spent before their first run. ``orbit_angle`` and ``Unwrapper`` are the same steps in numpy
+(the start-up fit's, and the reference the compiled pass is tested against).
 """
 
 from __future__ import annotations
@@ -65,8 +66,8 @@ class Unwrapper:
             return phi
         prev = phi[0] if self.last_raw is None else self.last_raw
         steps = np.diff(phi, prepend=prev)
-        # Only a step of more than a quarter turn can be a jump (rint(step / pi) != 0 needs
-        # half a turn; NaN is kept, as the count it gives): a chunk has a few, so the count
+        # Only a step of pi/4 or more can be a jump (rint(step / pi) != 0 needs pi/2; NaN is
+        # kept, as the count it gives): a chunk has a few, so the count
         # is piecewise constant and added segment by segment, the same bits as adding
         # pi * count sample by sample.
         at = np.flatnonzero(~(np.abs(steps) < 0.25 * np.pi))
@@ -88,8 +89,10 @@ class Unwrapper:
 
 
 class UnwrappedOrbitAngle:
-    """Eq. 11 on a run's states, unwrapped across chunks (rad): ``Unwrapper()`` of
-    ``orbit_angle``, bit for bit, in one compiled pass over each chunk (``_readout``)."""
+    """Eq. 11 on a run's states, unwrapped across chunks (rad), in one compiled pass over
+    each chunk (``_readout``): ``Unwrapper()`` of ``orbit_angle``, bit for bit, for float64
+    states and ``w0`` where numpy's arctan2 is libm's (x86-64 without AVX-512; this pass
+    takes libm's atan2 on every CPU)."""
 
     NO_CARRIER = np.zeros(0)
 
@@ -180,20 +183,15 @@ def _steady_state(sos: bytes, sections: int) -> np.ndarray:
 
 @functools.lru_cache(maxsize=32)
 def bandpass(order: int, center_hz: float, half_width_hz: float, fs: float) -> np.ndarray:
-    """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow)."""
-    from scipy import signal  # here: the low-pass runs need no scipy.signal
-
-    return signal.butter(
-        order, [center_hz - half_width_hz, center_hz + half_width_hz], btype="bandpass", fs=fs, output="sos"
-    )
+    """Butterworth band-pass around the drive frequency (the paper's Fig. 13 flow), the
+    bits of ``scipy.signal.butter(order, [lo, hi], btype="bandpass", fs=fs, output="sos")``."""
+    return filters.butter_bandpass(order, center_hz - half_width_hz, center_hz + half_width_hz, fs)
 
 
 def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:
     """Group delay of the filter at f (s), from the slope of its unwrapped phase."""
-    from scipy import signal  # here: the low-pass runs need no scipy.signal
-
     df = 1e-3 * f_hz
-    _, h = signal.sosfreqz(sos, worN=[f_hz - df, f_hz + df], fs=fs)
+    h = filters.response(sos, [f_hz - df, f_hz + df], fs)
     dphi = np.angle(h[1] / h[0])
     return float(-dphi / (2 * np.pi * 2 * df))
 
@@ -202,7 +200,8 @@ class CausalFilter:
     """sosfilt with its state carried across chunks, started at rest on the first sample."""
 
     def __init__(self, sos: np.ndarray) -> None:
-        self.sos = sos.copy()  # the design is cached and shared: never hand it out to mutate
+        # A copy: the design is cached and shared, never handed out to mutate.
+        self.sos = np.array(sos, dtype=float, order="C")
         self.zi: np.ndarray | None = None
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
@@ -232,6 +231,7 @@ def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
     if u.size <= edge:
         raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")
     ext = np.concatenate((2 * u[0] - u[edge:0:-1], u, 2 * u[-1] - u[-2 : -(edge + 2) : -1]))
+    ext, sos = np.ascontiguousarray(ext, dtype=float), np.ascontiguousarray(sos, dtype=float)
     zi = steady_state(sos)
     forward, _ = sosfilt(sos, ext, zi * ext[0])
     # Backward from the extension's end down to sample ``start`` (at ``start + edge`` in ext).

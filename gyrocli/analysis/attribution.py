@@ -40,7 +40,7 @@ import math
 import numpy as np
 
 from ..kernel import layout as L
-from .angle import CausalFilter, Unwrapper, orbit_angle
+from .angle import CausalFilter, UnwrappedOrbitAngle
 
 # The trace rows the split reads (``layout.TRACE_COLUMNS``), all among the first ``USED``.
 _ROW = {name: i for i, name in enumerate(L.TRACE_COLUMNS)}
@@ -140,7 +140,7 @@ class Attribution:
         sampled: bool,
     ) -> None:
         self.w0, self.dt, self.delay, self.use_true, self.sampled = w0, dt, delay, use_true, sampled
-        self.unwrap = Unwrapper()
+        self.true_angle = UnwrappedOrbitAngle()  # eq. 11 on the true states, as the readout's
         self.filters = {name: CausalFilter(sos) for name in ("true", "truth", *PARTS)}
         self.carry = np.zeros(len(PARTS))  # each part's turn of the orbit so far (rad)
         self.prev: np.ndarray | None = None  # the last sample of the previous chunk
@@ -256,7 +256,7 @@ class Attribution:
             series[name] = -self.filters[name](turned)  # the measured angle is minus phi
         self.prev, self.prev_wc = tr[:USED, -1:].copy(), wc[-1:].copy()
         x, y, vx, vy = tr[PLANT]
-        phi_true = self.unwrap(orbit_angle(x, y, vx, vy, self.w0))
+        phi_true = self.true_angle(x, y, vx, vy, self.w0)
         # The readout: eq. 11 on the estimates against on the true states, low-passed; the
         # measured angle has the commanded turn taken out, so it is put back here.
         raw = phi_true if commanded is None else phi_true + commanded[:n]

@@ -1,28 +1,29 @@
-"""The readout's Butterworth low-pass without scipy.signal: its design as second-order
-sections, its steady state and its response at a frequency.
+"""The readout's Butterworth filters without scipy.signal: their design as second-order
+sections, their steady state and their response at given frequencies.
 
 Every run needs these before its first sample, and ``import scipy.signal`` takes 1.5-2 s
 (scipy 1.17, most of it scipy.stats and numpy.f2py, which a run never uses): in a sweep,
-that import was most of the time before the first run could start. The steps here are the
-textbook ones, done with the same numpy operations in the same order as scipy.signal does
-them, so the coefficients carry the same bits as ``scipy.signal.butter(order, cutoff_hz,
-fs=fs, output="sos")``, ``sosfilt_zi`` and ``sosfreqz`` (``tests/test_filters.py``
+that import was most of the time before the first run could start. The steps are the
+textbook ones, each done with the numpy operation scipy.signal uses for it, in its order, so
+the results carry the same bits as ``scipy.signal.butter(..., fs=fs, output="sos")``
+(low-pass and band-pass), ``sosfilt_zi`` and ``sosfreqz`` (``tests/test_readout.py``
 compares them bit for bit, scipy.signal being the reference there):
 
-- the analog prototype's poles on the unit circle, scaled to the pre-warped corner, mapped
-  by the bilinear transform; the N zeros at infinity go to z = -1;
-- sections: the pole nearest the unit circle goes last, with its conjugate (or the nearest
-  real pole) and the nearest zeros; an odd order is padded with a pole and a zero at 0.
-  The gain goes into the first section;
+- the analog prototype's poles on the unit circle, moved to the pre-warped corner (or band),
+  mapped by the bilinear transform; the zeros at infinity go to z = -1 (and, for a band-pass,
+  those at the origin to z = +1);
+- sections: the pole nearest the unit circle goes last, with its conjugate (or, if it is
+  real, the real pole nearest the unit circle) and the two zeros nearest it; an odd count is
+  padded with a pole and a zero at 0. The gain goes into the first section;
 - the steady state of each section at a unit input solves (I - A^T) zi = b[1:] - a[1:] b0,
-  scaled by the DC gain of the sections before it.
-
-The band-pass (``angle.flow: bandpass``) is designed by scipy.signal itself (``angle.py``).
+  scaled by the DC gain of the sections before it (the sections' a[0] must be 1, as the
+  designs' are; scipy would normalise).
 """
 
 from __future__ import annotations
 
 import math
+import operator
 
 import numpy as np
 
@@ -33,21 +34,53 @@ REAL_TOLERANCE = 100 * np.finfo(float).eps
 def butter_lowpass(order: int, cutoff_hz: float, fs: float) -> np.ndarray:
     """Digital Butterworth low-pass of ``order`` with its -3 dB corner at ``cutoff_hz``,
     sampled at ``fs``, as an (sections, 6) array of second-order sections [b, a]."""
-    wn = np.asarray(cutoff_hz, dtype=np.float64) / (fs / 2)
-    if not 0 < wn < 1:
-        raise ValueError(f"butter_lowpass: the corner must lie in (0, fs/2), got {cutoff_hz} Hz at fs={fs}")
-    # The analog prototype: N poles evenly spaced on the left unit half circle.
+    warped, prototype = _prewarped(order, [cutoff_hz], fs), _prototype(order)
+    wo = float(warped[0])
+    analog, gain = wo * prototype, 1.0 * wo**order
+    return _bilinear_sections(np.zeros(0), analog, gain)
+
+
+def butter_bandpass(order: int, low_hz: float, high_hz: float, fs: float) -> np.ndarray:
+    """Digital Butterworth band-pass of ``order`` (2 x order poles) between its -3 dB edges
+    ``low_hz`` and ``high_hz``, sampled at ``fs``, as second-order sections."""
+    if not low_hz < high_hz:
+        raise ValueError(f"butter_bandpass: the lower edge {low_hz} Hz must lie below the upper {high_hz} Hz")
+    warped, prototype = _prewarped(order, [low_hz, high_hz], fs), _prototype(order)
+    bw, wo = float(warped[1] - warped[0]), float(np.sqrt(warped[0] * warped[1]))
+    # The low-pass prototype shifted from baseband to +-wo; its zeros at infinity half to 0.
+    zeros, poles = np.zeros(0, dtype=complex), prototype * bw / 2
+    poles = np.concatenate((poles + np.sqrt(poles**2 - wo**2), poles - np.sqrt(poles**2 - wo**2)))
+    zeros = np.concatenate((zeros, np.zeros(order)))
+    return _bilinear_sections(zeros, poles, 1.0 * bw**order)
+
+
+def _prewarped(order: int, edges_hz: list[float], fs: float) -> np.ndarray:
+    """The edges (rad/s) of the analog design that the bilinear map (fs = 2) takes to them."""
+    if operator.index(order) < 1:
+        raise ValueError(f"Butterworth: the order must be at least 1, got {order}")
+    # One corner is a 0-d array, two a 1-d one, as scipy has them (numpy may take another
+    # loop for another shape).
+    edges = [float(f) for f in edges_hz]
+    wn = np.asarray(edges[0] if len(edges) == 1 else edges, dtype=np.float64) / (fs / 2)
+    if not np.all((wn > 0) & (wn < 1)):
+        raise ValueError(f"Butterworth: the edges must lie in (0, fs/2), got {edges} Hz at fs={fs}")
+    return np.atleast_1d(4.0 * np.tan(np.pi * wn / 2.0))
+
+
+def _prototype(order: int) -> np.ndarray:
+    """The analog prototype's poles: ``order`` evenly spaced on the left unit half circle."""
     m = np.arange(-order + 1, order, 2, dtype=np.float64)
-    prototype = -np.exp(1j * np.pi * m / (2 * order))
-    # Pre-warped corner (rad/s of the normalised design, fs = 2), the poles scaled to it.
-    warped = float(4.0 * np.tan(np.pi * wn / 2.0))
-    analog = warped * prototype
-    gain = 1.0 * warped**order
-    # Bilinear transform: poles inside the unit circle, the zeros at infinity to z = -1.
-    poles = (4.0 + analog) / (4.0 - analog)
-    gain = gain * np.real(np.prod(4.0 - np.zeros(0)) / np.prod(4.0 - analog))
-    zeros = -np.ones(order)
-    return _paired_sections(zeros, poles, gain)
+    return -np.exp(1j * np.pi * m / (2 * order))
+
+
+def _bilinear_sections(zeros: np.ndarray, poles: np.ndarray, gain: float) -> np.ndarray:
+    """The analog design's digital twin by the bilinear map (fs = 2), as sections: the
+    poles and zeros mapped, the zeros at infinity to z = -1, the gain compensated."""
+    degree = poles.size - zeros.size
+    gain = gain * np.real(np.prod(4.0 - zeros) / np.prod(4.0 - poles))
+    poles = (4.0 + poles) / (4.0 - poles)
+    zeros = np.concatenate(((4.0 + zeros) / (4.0 - zeros), -np.ones(degree)))
+    return _paired_sections(zeros.real if zeros.size else zeros, poles, gain)
 
 
 def _paired_sections(zeros: np.ndarray, poles: np.ndarray, gain: float) -> np.ndarray:
@@ -60,7 +93,7 @@ def _paired_sections(zeros: np.ndarray, poles: np.ndarray, gain: float) -> np.nd
     for si in range(sos.shape[0] - 1, -1, -1):
         i = int(np.argmin(np.abs(1 - np.abs(poles))))
         p1, poles = poles[i], np.delete(poles, i)
-        if np.isreal(p1):
+        if np.isreal(p1):  # its mate: the real pole nearest the unit circle
             real = np.flatnonzero(np.isreal(poles))
             j = real[np.argmin(np.abs(1 - np.abs(poles[real])))]
             p2, poles = poles[j], np.delete(poles, j)
@@ -78,8 +111,8 @@ def _paired_sections(zeros: np.ndarray, poles: np.ndarray, gain: float) -> np.nd
 
 
 def _upper_then_real(poles: np.ndarray) -> np.ndarray:
-    """One pole of each conjugate pair (averaged with its mate), by real part, then the
-    real poles, ascending."""
+    """One pole of each conjugate pair (averaged with its mate), by real part (those with
+    nearly the same real part by |imag|), then the real poles, ascending."""
     poles = poles[np.lexsort((np.abs(poles.imag), poles.real))]
     is_real = np.abs(poles.imag) <= REAL_TOLERANCE * np.abs(poles)
     real = poles[is_real].real
@@ -88,7 +121,13 @@ def _upper_then_real(poles: np.ndarray) -> np.ndarray:
         return real
     upper, lower = pairs[pairs.imag > 0], pairs[pairs.imag < 0]
     if upper.size != lower.size:
-        raise ValueError("butter_lowpass: a complex pole without its conjugate")
+        raise ValueError("Butterworth: a complex pole without its conjugate")
+    # Runs of real parts equal to round-off are ordered by |imag| in both halves.
+    same = np.diff(upper.real) <= REAL_TOLERANCE * np.abs(upper[:-1])
+    edges = np.diff(np.concatenate(([0], same, [0])))
+    for start, stop in zip(np.flatnonzero(edges > 0), np.flatnonzero(edges < 0) + 1):
+        for half in (upper[start:stop], lower[start:stop]):
+            half[...] = half[np.lexsort([np.abs(half.imag)])]
     return np.concatenate(((upper + lower.conj()) / 2, real))
 
 

@@ -180,7 +180,7 @@ def _worker_init(parent: int) -> None:
     """In each worker: leave Ctrl-C to the parent, die with the sweep, and keep the
     libraries' objects out of the garbage collector's passes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # What the server imported (numpy, scipy, h5py, pydantic: ~10^5 objects) lives as long
+    # What the server imported (numpy, h5py, pydantic: ~10^5 objects) lives as long
     # as the worker; without this, every full collection walks all of it again.
     gc.freeze()
     if sys.platform.startswith("linux"):
