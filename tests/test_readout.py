@@ -206,7 +206,7 @@ def test_sosfilt_refuses_what_it_cannot_filter():
         filters.butter_bandpass(2, 300.0, 200.0, 1e3)
 
 
-def test_a_run_imports_no_scipy_signal():
+def test_a_run_imports_no_scipy_signal(tmp_path):
     # The point of filters.py: a sweep's workers need not import scipy.signal (1.5-2 s),
     # whatever the angle flow, the attribution included.
     code = textwrap.dedent(
@@ -221,5 +221,8 @@ def test_a_run_imports_no_scipy_signal():
         print("scipy.signal" in sys.modules)
         """
     ).replace("TESTS", repr(str(Path(__file__).parent)))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    # From another folder: `python -c` puts the current one first on sys.path, and a source
+    # checkout there has no compiled modules.
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "False", out.stderr
