@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 from conftest import short_scenario
+from reference_readout import Unwrapper
 
-from gyrocli.analysis.angle import CausalFilter, Unwrapper, dc_group_delay, lowpass, orbit_angle
+from gyrocli.analysis.angle import CausalFilter, dc_group_delay, lowpass, orbit_angle
 from gyrocli.kernel import _core
 from gyrocli.kernel import layout as L
 from gyrocli.kernel.inputs import kernel_inputs

@@ -13,13 +13,13 @@ import pytest
 from conftest import short_scenario
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_readout import Unwrapper
 from scipy import signal
 
 from gyrocli.analysis.allan import AllanSeries
 from gyrocli.analysis.angle import (
     CausalFilter,
     LagLine,
-    Unwrapper,
     lowpass,
     steady_state,
     wrap_half_turn_deg,

@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference_readout import Unwrapper
 from scipy import signal
 
 from gyrocli.analysis import _readout, filters
-from gyrocli.analysis.angle import UnwrappedOrbitAngle, Unwrapper, orbit_angle, zero_phase
+from gyrocli.analysis.angle import UnwrappedOrbitAngle, orbit_angle, zero_phase
 
 W0 = 2 * np.pi * 3.2e3
 

@@ -3,8 +3,8 @@
 product and sum rounds as numpy's do):
 
 - ``orbit_angle_unwrapped``: eq. 11 and its unwrapping in one pass, the bits of
-  ``angle.orbit_angle`` then ``angle.Unwrapper`` (which take a dozen array passes) where
-  numpy's arctan2 is libm's;
+  ``angle.orbit_angle`` then the numpy unwrapper of ``tests/reference_readout.py`` (which
+  take a dozen array passes) where numpy's arctan2 is libm's;
 - ``sosfilt``: second-order sections, ``scipy.signal.sosfilt`` for one signal bit for bit
   (direct form II transposed), so that a run needs no scipy.signal (``filters.py``).
 """
@@ -60,9 +60,9 @@ def sosfilt(const double[:, ::1] sos, const double[::1] x, const double[:, ::1] 
 def orbit_angle_unwrapped(const double[::1] x, const double[::1] y, const double[::1] vx,
                           const double[::1] vy, const double[::1] carrier, double w0,
                           bint started, double last_raw, int64_t turns):
-    """Eq. 11 on (x, y, vx, vy), unwrapped, in one pass: what ``orbit_angle`` then
-    ``Unwrapper`` give, bit for bit, for float64 inputs where numpy's ``arctan2`` is libm's
-    ``atan2`` (x86-64 without AVX-512; with it, numpy takes SVML's, which rounds otherwise:
+    """Eq. 11 on (x, y, vx, vy), unwrapped, in one pass: what ``orbit_angle`` then the numpy
+    ``Unwrapper`` (``tests/reference_readout.py``) give, bit for bit, for float64 inputs where
+    numpy's ``arctan2`` is libm's ``atan2`` (x86-64 without AVX-512; with it, numpy takes SVML's, which rounds otherwise:
     this pass keeps libm's everywhere). Each operation is done in their order; a step of
     pi/4 or more (or NaN) counts ``rint(step / pi)`` half turns, converted to an integer as
     numpy does on x86-64 (NaN and what int64 cannot hold become INT64_MIN), the count

@@ -6,8 +6,9 @@ bounded memory and gives the same numbers as one pass.
 The Butterworth filters are designed by ``filters`` and run by the compiled ``_readout``,
 with the bits scipy.signal gives, and eq. 11 with its unwrapping is one compiled pass: a run
 imports no scipy.signal, which takes 1.5-2 s (scipy 1.17), most of what a sweep's workers
-spent before their first run. ``orbit_angle`` and ``Unwrapper`` are the same steps in numpy
-(the start-up fit's, and the reference the compiled pass is tested against).
+spent before their first run. ``orbit_angle`` is eq. 11 in numpy (the start-up fit's, on one
+state); ``tests/reference_readout.py`` has the numpy unwrapper the compiled pass is tested
+against.
 """
 
 from __future__ import annotations
@@ -17,8 +18,7 @@ import math
 
 import numpy as np
 
-from . import filters
-from ._readout import orbit_angle_unwrapped, sosfilt
+from . import _readout, filters
 
 
 def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0: float) -> np.ndarray:
@@ -46,53 +46,15 @@ def orbit_angle(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, w0
     return phi[0] if scalar else phi
 
 
-# Beyond this many jumps in a chunk the unwrapper counts half turns sample by sample.
-MAX_SEGMENTS = 64
-
-
-class Unwrapper:
-    """Unwraps an angle of period pi across chunks.
-
-    The unwrapped angle is the raw one plus an integer number of half turns, counted in
-    integers, so the result is bit-identical however the signal is cut into chunks.
-    """
-
-    def __init__(self) -> None:
-        self.last_raw: float | None = None
-        self.turns = 0
-
-    def __call__(self, phi: np.ndarray) -> np.ndarray:
-        if phi.size == 0:
-            return phi
-        prev = phi[0] if self.last_raw is None else self.last_raw
-        steps = np.diff(phi, prepend=prev)
-        # Only a step of pi/4 or more can be a jump (rint(step / pi) != 0 needs pi/2; NaN is
-        # kept, as the count it gives): a chunk has a few, so the count
-        # is piecewise constant and added segment by segment, the same bits as adding
-        # pi * count sample by sample.
-        at = np.flatnonzero(~(np.abs(steps) < 0.25 * np.pi))
-        jumps = np.rint(steps[at] / np.pi).astype(np.int64)
-        at, jumps = at[jumps != 0], jumps[jumps != 0]
-        self.last_raw = float(phi[-1])
-        if at.size > MAX_SEGMENTS:  # an orbit on the branch cut: the count sample by sample
-            counted = np.zeros(phi.size, dtype=np.int64)
-            counted[at] = jumps
-            turns = self.turns - np.cumsum(counted)
-            self.turns = int(turns[-1])
-            return phi + np.pi * turns
-        counts = self.turns - np.cumsum(jumps)
-        out = np.empty_like(phi)
-        for a, b, count in zip([0, *at], [*at, phi.size], [self.turns, *counts]):
-            np.add(phi[a:b], np.pi * count, out=out[a:b])
-        self.turns = int(counts[-1]) if counts.size else self.turns
-        return out
-
-
 class UnwrappedOrbitAngle:
     """Eq. 11 on a run's states, unwrapped across chunks (rad), in one compiled pass over
-    each chunk (``_readout``): ``Unwrapper()`` of ``orbit_angle``, bit for bit, for float64
-    states and ``w0`` where numpy's arctan2 is libm's (x86-64 without AVX-512; this pass
-    takes libm's atan2 on every CPU)."""
+    each chunk (``_readout``).
+
+    The unwrapped angle is the raw one plus an integer number of half turns, counted in
+    integers, so the result is bit-identical however the states are cut into chunks. It has
+    the bits of ``orbit_angle`` then the numpy unwrapper of ``tests/reference_readout.py``,
+    for float64 states and ``w0`` where numpy's arctan2 is libm's (x86-64 without AVX-512;
+    this pass takes libm's atan2 on every CPU)."""
 
     NO_CARRIER = np.zeros(0)
 
@@ -104,7 +66,7 @@ class UnwrappedOrbitAngle:
         per_sample = np.ndim(w0) != 0
         carrier = np.ascontiguousarray(w0, dtype=float) if per_sample else self.NO_CARRIER
         states = (np.ascontiguousarray(a, dtype=float) for a in (x, y, vx, vy))
-        phi, self.last_raw, self.turns = orbit_angle_unwrapped(
+        phi, self.last_raw, self.turns = _readout.orbit_angle_unwrapped(
             *states, carrier, 0.0 if per_sample else float(w0), self.started, self.last_raw, self.turns
         )
         self.started = self.started or phi.size > 0
@@ -196,6 +158,12 @@ def group_delay_at(sos: np.ndarray, f_hz: float, fs: float) -> float:
     return float(-dphi / (2 * np.pi * 2 * df))
 
 
+def sosfilt(sos: np.ndarray, x: np.ndarray, zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``scipy.signal.sosfilt(sos, x, zi=zi)`` for one signal, bit for bit (``_readout``,
+    compiled), for any real input: the output and the final state."""
+    return _readout.sosfilt(*(np.ascontiguousarray(a, dtype=float) for a in (sos, x, zi)))
+
+
 class CausalFilter:
     """sosfilt with its state carried across chunks, started at rest on the first sample."""
 
@@ -211,7 +179,7 @@ class CausalFilter:
             # Start in steady state at the first value, as a sensor switched on would settle
             # (a band-pass has no DC gain, so this is a start at rest for it).
             self.zi = steady_state(self.sos) * u[0]
-        y, self.zi = sosfilt(self.sos, np.ascontiguousarray(u, dtype=float), self.zi)
+        y, self.zi = sosfilt(self.sos, u, self.zi)
         return y
 
 
@@ -231,9 +199,8 @@ def zero_phase(sos: np.ndarray, u: np.ndarray, start: int = 0) -> np.ndarray:
     if u.size <= edge:
         raise ValueError(f"zero_phase: {u.size} samples, the filter needs more than {edge}")
     ext = np.concatenate((2 * u[0] - u[edge:0:-1], u, 2 * u[-1] - u[-2 : -(edge + 2) : -1]))
-    ext, sos = np.ascontiguousarray(ext, dtype=float), np.ascontiguousarray(sos, dtype=float)
-    zi = steady_state(sos)
+    zi = steady_state(np.asarray(sos, dtype=float))
     forward, _ = sosfilt(sos, ext, zi * ext[0])
     # Backward from the extension's end down to sample ``start`` (at ``start + edge`` in ext).
-    backward, _ = sosfilt(sos, np.ascontiguousarray(forward[: start + edge - 1 : -1]), zi * forward[-1])
+    backward, _ = sosfilt(sos, forward[: start + edge - 1 : -1], zi * forward[-1])
     return backward[edge:][::-1]

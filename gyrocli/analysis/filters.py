@@ -48,9 +48,9 @@ def butter_bandpass(order: int, low_hz: float, high_hz: float, fs: float) -> np.
     warped, prototype = _prewarped(order, [low_hz, high_hz], fs), _prototype(order)
     bw, wo = float(warped[1] - warped[0]), float(np.sqrt(warped[0] * warped[1]))
     # The low-pass prototype shifted from baseband to +-wo; its zeros at infinity half to 0.
-    zeros, poles = np.zeros(0, dtype=complex), prototype * bw / 2
+    poles = prototype * bw / 2
     poles = np.concatenate((poles + np.sqrt(poles**2 - wo**2), poles - np.sqrt(poles**2 - wo**2)))
-    zeros = np.concatenate((zeros, np.zeros(order)))
+    zeros = np.zeros(order, dtype=complex)
     return _bilinear_sections(zeros, poles, 1.0 * bw**order)
 
 
@@ -80,7 +80,7 @@ def _bilinear_sections(zeros: np.ndarray, poles: np.ndarray, gain: float) -> np.
     gain = gain * np.real(np.prod(4.0 - zeros) / np.prod(4.0 - poles))
     poles = (4.0 + poles) / (4.0 - poles)
     zeros = np.concatenate(((4.0 + zeros) / (4.0 - zeros), -np.ones(degree)))
-    return _paired_sections(zeros.real if zeros.size else zeros, poles, gain)
+    return _paired_sections(zeros.real, poles, gain)
 
 
 def _paired_sections(zeros: np.ndarray, poles: np.ndarray, gain: float) -> np.ndarray:
@@ -140,7 +140,7 @@ def steady_state(sos: np.ndarray) -> np.ndarray:
         if a[0] != 1.0:
             raise ValueError("steady_state: each section's a[0] must be 1")
         # Direct form II transposed: zi = A^T zi + (b[1:] - a[1:] b0), A the companion of a.
-        companion_t = np.array([[-a[1] / 1.0, 1.0], [-a[2] / 1.0, 0.0]])
+        companion_t = np.array([[-a[1], 1.0], [-a[2], 0.0]])
         zi[s] = scale * np.linalg.solve(np.eye(2) - companion_t, b[1:] - a[1:] * b[0])
         scale *= np.sum(b) / np.sum(a)
     return zi
